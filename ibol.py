@@ -1,0 +1,569 @@
+"""IBOL: Information Bottleneck Option Learning (Kim, Park, Kim, ICML 2021), on PointEnv.
+
+Implements appendix B (eq. 1-2, the variational bound of main-paper eq. 4), C-D (the KL to a factorized
+prior r(z) = N(0, I), which penalizes total correlation), I.3-I.4 (models, training) and J (PointEnv, the
+beta x lambda ablation and the variant without u):
+
+  sampling policy   pi_s(g | s, u), u ~ N(0, I) per trajectory   (MLP, Beta per action dim)
+  trajectory encoder p_phi(z | s_0:T)                             (bidirectional LSTM, mean-pooled, Gaussian)
+  skill policy      pi_z(g | s, z)                                (MLP, Beta per action dim)
+
+  maximize  E[ log pi_z(g_t | s_t, z) - log pi_s(g_t | s_t) ] - beta KL(p_phi(z | s_0:T) || r(z))
+            + lambda log p_phi(u | s_0:T)                         (the auxiliary term of appendix J)
+
+The encoder and pi_z are trained by backprop on that objective (z ~ p_phi reparameterized, K samples);
+pi_s by REINFORCE with the detached per-trajectory return, its marginal log pi_s(g | s) estimated with L
+fresh samples of u. With --no-u, pi_s is an LSTM policy over the history, log pi_s is exact and there is no
+auxiliary term (appendix J, figure 8, fourth row; the authors' released code cannot run this variant).
+Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
+
+Small default (= the paper's PointEnv settings, 5e3 epochs, about 5 minutes on two CPU cores):
+    python ibol.py --env PointEnv --beta 2.25e-3
+Ablation grid of appendix J: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u.
+Not here yet: the MuJoCo envs and the linearizer (appendix H, I.2-I.4), downstream tasks (I.5).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+import metrics
+import pointenv
+
+
+@dataclass
+class Args:
+    env: str = "PointEnv"
+    """environment name (pointenv.ENV_NAMES)"""
+    exp_name: str = "ibol"
+    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    seed: int = 1
+    """seed of random, numpy, torch and the env"""
+    threads: int = 1
+    """torch CPU threads (width-32 networks run faster on one)"""
+    epochs: Optional[int] = None
+    """training epochs (appendix J: 5e3 on PointEnv; default: the env preset)"""
+    num_trajectories: Optional[int] = None
+    """trajectories sampled per epoch (appendix I.4: 64; default: the env preset)"""
+    grad_steps: int = 4
+    """gradient steps per epoch on the whole batch (appendix I.4: 4)"""
+    lr: Optional[float] = None
+    """Adam learning rate (appendix J: 3e-4 on PointEnv; default: the env preset)"""
+    hidden: Optional[int] = None
+    """width of every network (appendix J: 32 on PointEnv; default: the env preset)"""
+    dim_z: int = 2
+    """dimension of the skill z and of u (appendix J: 2-d skill latents)"""
+    beta: Optional[float] = None
+    """beta, weight of KL(p_phi(z|s_0:T) || r(z)) (appendix B eq. 2; J grid {2.25e-1, 2.25e-3, 0})"""
+    lam: Optional[float] = None
+    """lambda, weight of the auxiliary term log p_phi(u|s_0:T) (appendix J grid {1.5, 0.45, 0.15})"""
+    alpha_s: float = 1.0
+    """weight of the marginal entropy reward -log pi_s(g|s) in pi_s's return ([code] 1.0)"""
+    num_u_samples: int = 100
+    """L, samples of u for the marginal log pi_s(g|s) (appendix I.4: L = 100)"""
+    num_z_samples: int = 16
+    """K, samples z ~ p_phi(z|s_0:T) per trajectory ([code] 16)"""
+    recompute_marginal: bool = False
+    """re-estimate log pi_s(g|s) before each gradient step as the authors' code does (4x the cost);
+    by default it is estimated once per epoch, under the policy that sampled the batch"""
+    no_u: bool = False
+    """drop u: LSTM sampling policy, exact log pi_s, no auxiliary term (appendix J, figure 8 row 4)"""
+    baseline: bool = False
+    """subtract the batch-mean return in REINFORCE (an extra: the authors' code uses no baseline)"""
+    encoder_init_std: float = 0.1
+    """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
+    encoder_mean_scale: float = 10.0
+    """scale of the initial weights of the encoder mean's last layer ([code] te_w_scale)"""
+    obs_norm: bool = True
+    """normalize each state dim by the mean/std of 10000 random-action trajectories (appendix I.4)"""
+    encode_final_state: bool = True
+    """feed s_T to the encoder (appendix B: s_0:T); False feeds s_0..s_{T-1} as the authors' code does"""
+    eval_every: int = 1000
+    """epochs between evaluations (metrics.json, traces.png); the last epoch always evaluates"""
+    eval_sample: bool = False
+    """evaluate with actions sampled from pi_z instead of its mode"""
+    checkpoint_every: int = 500
+    """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    run_dir: Optional[str] = None
+    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
+
+
+# Env presets: the appendix's settings per env; the MuJoCo presets arrive with the linearizer.
+PRESETS = {
+    "PointEnv": dict(epochs=5000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45),
+}
+EVAL_N = 2000  # appendix I.6: 2000 trajectories with z ~ r(z)
+EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
+BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
+
+
+# ----------------------------------------------------------------------------------------------------
+# helpers
+def fail(msg: str):
+    """A clear one-line error and exit status 2, instead of a traceback."""
+    print(f"ibol.py: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def resolve_args(args: Args) -> Args:
+    """Validate and fill the env preset into every field left at None (the one place for derived values)."""
+    if args.env not in pointenv.ENV_NAMES:
+        fail(f"unknown env {args.env!r}; known: {', '.join(pointenv.ENV_NAMES)}")
+    for k, v in PRESETS[args.env].items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    for k in ("beta", "lam", "alpha_s"):
+        if not getattr(args, k) >= 0:
+            fail(f"--{k.replace('_', '-')} must be >= 0, got {getattr(args, k)}")
+    for k in ("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z", "num_u_samples",
+              "num_z_samples", "threads", "eval_every", "checkpoint_every"):
+        if getattr(args, k) < 1:
+            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    if not (args.lr > 0 and args.encoder_init_std > 0):
+        fail("--lr and --encoder-init-std must be > 0")
+    return args
+
+
+def atomic_save(obj, path: str):
+    """torch.save to a temporary file, then rename: a crash never leaves a half-written checkpoint."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str) -> dict:
+    if not os.path.isfile(path):
+        fail(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for a truncated or foreign file
+        fail(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
+    if not isinstance(ckpt, dict) or ckpt.get("algo") != "ibol" or "model" not in ckpt:
+        fail(f"{path} is not an ibol.py checkpoint")
+    return ckpt
+
+
+def random_state_stats(env, n: int, seed: int):
+    """Per-dim mean and std of every state of n uniform-random-action trajectories (appendix I.4)."""
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    states = [env.reset(n, rng)]
+    for _ in range(env.horizon):
+        states.append(env.step(rng.uniform(low, high, (n, len(low))).astype(np.float32)))
+    states = np.concatenate(states)
+    return torch.as_tensor(states.mean(0)), torch.as_tensor(states.std(0) + 1e-8)
+
+
+def fixed_eval_skills() -> np.ndarray:
+    """The 49 skills drawn in every traces figure: the origin and 8 directions x radii 0.5..3 ([code])."""
+    angles = np.arange(8) * np.pi / 4
+    z = [(r * np.cos(a), r * np.sin(a)) for r in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0) for a in angles]
+    return np.array([(0.0, 0.0)] + z, dtype=np.float32)
+
+
+def skill_colors(z: np.ndarray) -> np.ndarray:
+    """Colour of a 2-d skill: hue from its angle, saturation from its radius (as in the paper's figures)."""
+    from matplotlib.colors import hsv_to_rgb
+
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
+    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
+
+
+# ----------------------------------------------------------------------------------------------------
+# networks (appendix I.3)
+class ObsNormalizer(nn.Module):
+    """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor):
+        super().__init__()
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("std", std.float())
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self.mean) / self.std
+
+
+def beta_log_x(x: torch.Tensor) -> torch.Tensor:
+    """x (..., A) in (0, 1) -> [log x, log(1 - x)] (..., 2A), the layout `beta_log_prob` takes."""
+    return torch.cat([torch.log(x), torch.log1p(-x)], -1)
+
+
+def beta_log_prob(ab: torch.Tensor, log_x: torch.Tensor) -> torch.Tensor:
+    """log prod_i Beta(x_i; alpha_i, beta_i) for ab = [alpha, beta] (..., 2A) and log_x = beta_log_x(x).
+
+    Written on the whole contiguous [alpha, beta] tensor: on CPU, elementwise ops on the strided halves
+    alpha = ab[..., :A] are up to 10x slower, and this function is the hot loop of the L-sample marginal.
+    """
+    alpha_plus_beta = ab.unflatten(-1, (2, -1)).sum(-2)  # (..., A)
+    return ((ab - 1) * log_x).sum(-1) - torch.lgamma(ab).sum(-1) + torch.lgamma(alpha_plus_beta).sum(-1)
+
+
+def split_ab(ab: torch.Tensor):
+    return ab.chunk(2, -1)
+
+
+class BetaPolicy(nn.Module):
+    """pi(g | s, c) for c = u (pi_s) or z (pi_z): 2-layer tanh MLP, one Beta per action dim.
+
+    [code] alpha, beta = softplus(head) + 1.05, so the density is unimodal and finite at the edges. The first
+    layer is split as fc_s(s) + fc_c(c), equal to one Linear on [s, c], so that s (.., 1, obs) broadcasts
+    against L samples of u or K samples of z without copying the states.
+    """
+
+    def __init__(self, obs_dim: int, cond_dim: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.fc_s = nn.Linear(obs_dim, hidden)
+        self.fc_c = nn.Linear(cond_dim, hidden, bias=False)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.head = nn.Linear(hidden, 2 * act_dim)
+
+    def forward(self, s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        """s (..., obs) and c (..., cond), broadcast -> [alpha, beta] (..., 2 * act)."""
+        h = torch.tanh(self.fc2(torch.tanh(self.fc_s(s) + self.fc_c(c))))
+        return F.softplus(self.head(h)) + 1.05
+
+
+class LSTMBetaPolicy(nn.Module):
+    """pi_s(g_t | s_0..s_t) for --no-u: an LSTM over the states, then a Beta head (appendix J)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True)
+        self.head = nn.Linear(hidden, 2 * act_dim)
+
+    def forward(self, s: torch.Tensor, state=None):
+        """s (N, T, obs) -> [alpha, beta] (N, T, 2 * act), and the LSTM state to continue from."""
+        h, state = self.lstm(s, state)
+        return F.softplus(self.head(h)) + 1.05, state
+
+
+class TrajectoryEncoder(nn.Module):
+    """p_phi(z | s_0:T): bidirectional LSTM, [code] mean-pooled over time, then two FC layers to the mean
+    and (separately) to the log-std of a diagonal Gaussian (appendix I.3)."""
+
+    def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float):
+        super().__init__()
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)
+
+        def mlp():
+            return nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, hidden),
+                                 nn.ReLU(), nn.Linear(hidden, dim_z))
+
+        self.mean, self.log_std = mlp(), mlp()
+        with torch.no_grad():
+            self.mean[-1].weight.mul_(mean_scale)  # [code] te_w_scale
+            self.log_std[-1].bias.fill_(math.log(init_std))  # [code] te_init_std
+
+    def forward(self, states: torch.Tensor):
+        """states (N, T', obs) -> mean, std (N, dim_z)."""
+        h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
+        return self.mean(h), self.log_std(h).exp()
+
+
+# ----------------------------------------------------------------------------------------------------
+# the terms of the objective (appendix B, J)
+def kl_z(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """KL(N(mean, std^2) || N(0, I)) per trajectory (N,): appendix B eq. (2)."""
+    return 0.5 * (std.pow(2) + mean.pow(2) - 1 - 2 * std.log()).sum(-1)
+
+
+def log_normal(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """log N(x; mean, std^2) summed over the last dim."""
+    return (-0.5 * ((x - mean) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+@torch.no_grad()
+def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, log_x: torch.Tensor, num_u: int,
+                      chunk: int = 8) -> torch.Tensor:
+    """log pi_s(g | s) = log (1/L) sum_j pi_s(g | s, u_j), u_j ~ N(0, I): [code] the L-sample estimate.
+
+    obs (N, T, obs), log_x (N, T, 2 act) -> (N, T), in Beta space. The L samples of u are shared by all
+    (s, g) pairs; `chunk` trajectories at a time keep the (chunk, T, L, hidden) activations in cache.
+    """
+    u = torch.randn(num_u, pi_s.fc_c.in_features)  # (L, d)
+    out = []
+    for i in range(0, len(obs), chunk):
+        ab = pi_s(obs[i:i + chunk].unsqueeze(2), u)  # (chunk, T, L, 2 act)
+        out.append(torch.logsumexp(beta_log_prob(ab, log_x[i:i + chunk].unsqueeze(2)), -1))  # (chunk, T)
+    return torch.cat(out) - math.log(num_u)
+
+
+def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
+    """One evaluation of both losses on the epoch's batch.
+
+    batch: obs (N, T, obs) the states acted on, log_x (N, T, 2 act) the actions in Beta space (see
+    `beta_log_x`), enc_in (N, T', obs) the encoder's input; without --no-u also u (N, d) and
+    log_pi_s_marginal (N, T), unless --recompute-marginal.
+    log_scale = -sum log(high - low), the Jacobian of the affine map from (0, 1) to the action box, so
+    every log-density below is that of the env action g (it cancels in log pi_z - log pi_s).
+    """
+    obs, log_x = batch["obs"], batch["log_x"]
+    mean, std = nets["encoder"](batch["enc_in"])  # (N, d) each
+    kl = kl_z(mean, std)  # (N,)
+
+    # reconstruction: K reparameterized z_k ~ p_phi(z | s_0:T), appendix B eq. (1)
+    eps = torch.randn(args.num_z_samples, *mean.shape)  # (K, N, d)
+    z = mean + std * eps  # (K, N, d)
+    ab = nets["pi_z"](obs.unsqueeze(0), z.unsqueeze(2))  # (K, N, T, 2 act)
+    log_pi_z = beta_log_prob(ab, log_x).mean(0) + log_scale  # E_z log pi_z(g_t | s_t, z), (N, T)
+
+    if args.no_u:
+        ab, _ = nets["pi_s"](obs)
+        log_pi_s = beta_log_prob(ab, log_x) + log_scale  # exact log pi_s(g_t | s_0..s_t), (N, T)
+        log_pi_s_hat = log_pi_s.detach()
+        aux = torch.zeros_like(kl)
+    else:
+        u = batch["u"]
+        log_pi_s = beta_log_prob(nets["pi_s"](obs, u.unsqueeze(1)), log_x) + log_scale  # pi_s(g_t|s_t,u)
+        if args.recompute_marginal:  # [code] re-estimated before each of the 4 steps
+            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], obs, log_x, args.num_u_samples)
+        log_pi_s_hat = batch["log_pi_s_marginal"] + log_scale  # (N, T)
+        aux = log_normal(u, mean, std)  # log p_phi(u | s_0:T): [code] the z-encoder evaluated at u
+
+    # encoder and skill policy: minimize -E[log pi_z] + beta KL - lambda log p_phi(u | s_0:T)
+    loss_ez = -log_pi_z.mean() + args.beta * kl.mean() - args.lam * aux.mean()
+
+    # sampling policy: REINFORCE with the detached per-trajectory return ([code] no discount, no baseline)
+    lam = 0.0 if args.no_u else args.lam
+    ret = ((log_pi_z - args.alpha_s * log_pi_s_hat).mean(1) - args.beta * kl + lam * aux).detach()  # (N,)
+    adv = ret - ret.mean() if args.baseline else ret
+    loss_s = -(log_pi_s.sum(1) * adv).mean()
+
+    info = {"losses/encoder_skill": loss_ez.item(), "losses/sampling_policy": loss_s.item(),
+            "losses/log_pi_z": log_pi_z.mean().item(), "losses/log_pi_s_marginal": log_pi_s_hat.mean().item(),
+            "losses/kl_z": kl.mean().item(), "losses/log_p_u": aux.mean().item(),
+            "losses/return": ret.mean().item(), "charts/encoder_std": std.mean().item()}
+    return loss_ez + loss_s, info
+
+
+# ----------------------------------------------------------------------------------------------------
+# rollouts
+def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
+    return (low + (high - low) * x).numpy()
+
+
+@torch.no_grad()
+def collect(args: Args, env, nets: dict, low, high) -> dict:
+    """Sample args.num_trajectories trajectories with pi_s (stochastic) -> the training batch.
+
+    The marginal log pi_s(g_t | s_t) is estimated here, once, under the policy that sampled the batch:
+    it enters pi_s's return only, detached, so the REINFORCE estimator wants it at the sampling policy.
+    """
+    n, horizon, norm = args.num_trajectories, env.horizon, nets["obs_norm"]
+    s = norm(torch.from_numpy(env.reset(n)))  # networks see normalized states
+    states, xs = [s], []
+    u = None if args.no_u else torch.randn(n, args.dim_z)  # one u per trajectory
+    lstm_state = None
+    for _ in range(horizon):
+        if args.no_u:
+            ab, lstm_state = nets["pi_s"](s.unsqueeze(1), lstm_state)
+            ab = ab.squeeze(1)
+        else:
+            ab = nets["pi_s"](s, u)
+        x = torch.distributions.Beta(*split_ab(ab), validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
+        s = norm(torch.from_numpy(env.step(to_action(x, low, high))))
+        states.append(s)
+        xs.append(x)
+    states = torch.stack(states, 1)  # (N, T + 1, obs), normalized
+    batch = {"obs": states[:, :-1], "log_x": beta_log_x(torch.stack(xs, 1)),
+             "enc_in": states if args.encode_final_state else states[:, :-1]}
+    if u is not None:
+        batch["u"] = u
+        batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
+                                                       args.num_u_samples)
+    return batch
+
+
+@torch.no_grad()
+def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool,
+                   rng: np.random.Generator) -> np.ndarray:
+    """Roll out pi_z(g | s, z) for each row of z (M, d) -> raw states (M, T + 1, obs)."""
+    s = torch.from_numpy(env.reset(len(z), rng))
+    states = [s]
+    for _ in range(env.horizon):
+        a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), z))
+        if sample:
+            x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
+        else:
+            x = (a - 1) / (a + b - 2)  # the mode of Beta(a, b), a, b > 1
+        s = torch.from_numpy(env.step(to_action(x, low, high)))
+        states.append(s)
+    return torch.stack(states, 1).numpy()
+
+
+def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -> dict:
+    """Appendix I.6 metrics on 2000 z ~ r(z), the low-bias figure on 20000, and the traces figure."""
+    with torch.random.fork_rng():  # evaluation never perturbs the training random stream
+        torch.manual_seed(args.seed + 10_000)
+        rng = np.random.default_rng(args.seed + 10_000)
+        loc = list(env.loc_dims)
+        out = {}
+        for key, n in (("", EVAL_N), ("_low", EVAL_N_LOW_BIAS)):
+            z = torch.randn(n, args.dim_z)
+            final = rollout_skills(nets, env, z, low, high, args.eval_sample, rng)[:, -1, loc]
+            out["z" + key], out["s" + key] = z.numpy(), final
+        out["s_low_range"] = np.array(env.loc_range, dtype=np.float64)
+        z_fixed = fixed_eval_skills()
+        traces = rollout_skills(nets, env, torch.from_numpy(z_fixed), low, high, args.eval_sample, rng)
+    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out)
+
+    result = metrics.evaluate_run(out, seed=args.seed)
+    result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
+                  coverage=metrics.coverage(out["s"], env.loc_range), coverage_bins=32)
+    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    plot_traces(traces[:, :, loc], z_fixed, out["s"], out["z"], env.loc_range, result,
+                os.path.join(run_dir, "traces.png"), f"{os.path.basename(run_dir)}  epoch {epoch}")
+    return result
+
+
+def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
+    for tr, c in zip(traces, skill_colors(z_fixed)):
+        axes[0].plot(tr[:, 0], tr[:, 1], color=c, lw=1.2)
+        axes[0].plot(tr[-1, 0], tr[-1, 1], "o", color=c, ms=3)
+    axes[0].set_title("x-y traces of 49 fixed skills z (colour: angle and radius of z)", fontsize=9)
+    axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+    p, lb = result["paper"], result["low_bias"]
+    axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
+                      f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
+                      fontsize=9)
+    for ax in axes:
+        ax.set_xlim(*loc_range[0])
+        ax.set_ylim(*loc_range[1])
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------------
+def main(args: Args):
+    ckpt = None
+    if args.resume:
+        ckpt, run_dir, epochs = load_checkpoint(args.resume), os.path.dirname(os.path.abspath(args.resume)), args.epochs
+        try:
+            args = Args(**ckpt["args"])
+        except TypeError as e:
+            fail(f"{args.resume} holds args this ibol.py does not know: {e}")
+        args.resume, args.epochs = None, epochs or args.epochs
+    args = resolve_args(args)
+    if ckpt is None:
+        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        if os.path.exists(run_dir):
+            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+        os.makedirs(run_dir)
+        with open(os.path.join(run_dir, "args.json"), "w") as f:
+            json.dump(vars(args), f, indent=1)
+
+    # seeding (convention 5): random, numpy, torch, and the env's generator
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    env = pointenv.make_batch_env(args.env, args.seed)
+    env.action_space.seed(args.seed)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
+    log_scale = -float(torch.log(high - low).sum())
+
+    nets = {
+        "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden) if args.no_u
+                 else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden)),
+        "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden),
+        "encoder": TrajectoryEncoder(obs_dim, args.dim_z, args.hidden, args.encoder_init_std,
+                                     args.encoder_mean_scale),
+        "obs_norm": ObsNormalizer(*(random_state_stats(env, 10_000, args.seed) if args.obs_norm
+                                    else (torch.zeros(obs_dim), torch.ones(obs_dim)))),
+    }
+    # One Adam over all three networks equals the authors' three Adams (its state is per parameter), and
+    # one backward of loss_ez + loss_s gives each network only its own gradient (the return is detached).
+    params = [p for net in nets.values() for p in net.parameters()]
+    optimizer = torch.optim.Adam(params, lr=args.lr)
+    start = 0
+    if ckpt is not None:
+        for k, net in nets.items():
+            net.load_state_dict(ckpt["model"][k])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+        start = ckpt["epoch"]
+
+    writer = SummaryWriter(run_dir)
+    if start == 0:
+        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
+                        "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+
+    def checkpoint(epoch):
+        atomic_save({"algo": "ibol", "args": vars(args), "epoch": epoch,
+                     "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
+                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}},
+                    os.path.join(run_dir, "checkpoint.pt"))
+
+    steps_per_epoch = args.num_trajectories * env.horizon
+    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="ibol", mininterval=1.0,
+               disable=None)
+    t0, result = time.time(), None
+    for epoch in bar:
+        batch = collect(args, env, nets, low, high)
+        for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
+            loss, info = ibol_losses(args, nets, batch, log_scale)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        done = epoch + 1
+        sps = (done - start) * steps_per_epoch / (time.time() - t0)
+        if done % 10 == 0 or done == args.epochs:
+            for k, v in info.items():
+                writer.add_scalar(k, v, done)
+            writer.add_scalar("charts/SPS", sps, done)
+            bar.set_postfix(ret=f"{info['losses/return']:.2f}", log_pi_z=f"{info['losses/log_pi_z']:.2f}",
+                            kl=f"{info['losses/kl_z']:.2f}", sps=f"{sps:.0f}", refresh=False)
+        if done % args.checkpoint_every == 0 or done == args.epochs:
+            checkpoint(done)
+        if done % args.eval_every == 0 or done == args.epochs:
+            result = evaluate(args, env, nets, low, high, run_dir, done)
+            writer.add_scalar("metrics/I_Z_S", result["paper"]["mi"], done)
+            writer.add_scalar("metrics/I_Z_S_chance", result["paper"]["chance"]["mi"], done)
+            writer.add_scalar("metrics/SEPIN@1", result["paper"]["sepin@1"], done)
+            writer.add_scalar("metrics/WSEPIN", result["paper"]["wsepin"], done)
+            writer.add_scalar("metrics/I_Z_S_low_bias", result["low_bias"]["mi"], done)
+    writer.close()
+    bar.close()
+    if result is not None:
+        p, lb = result["paper"], result["low_bias"]
+        print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
+              f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
+              f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  "
+              f"{time.time() - t0:.0f}s")
+    return run_dir
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

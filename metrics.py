@@ -1,0 +1,212 @@
+"""The shared metrics module: the information-theoretic skill metrics of IBOL appendix E, F and I.6.
+
+Given N skills z (N, d) drawn from the prior and the final locations s = S_T^loc (N, d_s) they reach:
+- every scalar variable is quantized into B equal bins over a range (appendix I.6: B = 32, the range of
+  the values pooled over all runs compared); values outside the range fall into the end bins;
+- I(Z; S) is the plug-in (maximum-likelihood) mutual information in nats, Z quantized jointly;
+- SEPIN_i = I(S; Z_i | Z_{!=i}) = I(S; Z) - I(S; Z_{!=i}) (chain rule), SEPIN@k = mean of the top k
+  (appendix E eq. 5), WSEPIN = sum_i rho_i SEPIN_i with rho_i = I(S; Z_i) / sum_j I(S; Z_j) (eq. 6).
+  When sum_j I(S; Z_j) = 0 (S constant, or every Z_i alone independent of S) WSEPIN is undefined: NaN.
+- state coverage: occupied cells of a 32 x 32 grid (32 bins in 1-d).
+
+Beyond the paper, because the plug-in estimate is strongly biased at the paper's settings (N = 2000,
+B = 32, 2-d Z and S: independent data score about 4 nats, S = Z about 5.7):
+- a permutation baseline (chance level): the same metric with z shuffled against s, averaged over a few
+  seeded shuffles, reported beside every MI figure;
+- a low-bias figure: B = 8 on N = 20000 samples over FIXED ranges (for PointEnv's location the reachable
+  square, for z [-3, 3] per dim). Min-max ranges are blind to scale: an untrained policy whose endpoints
+  span a centimetre would score like one spanning the plane.
+
+CLI: `python metrics.py RUN_DIR [RUN_DIR ...]` pools the runs' `eval_samples.npz`, prints one row per run
+and writes the metrics-against-bin-count figure of appendix F.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+
+import numpy as np
+from scipy.stats import entropy as _scipy_entropy
+
+PAPER_BINS = 32  # appendix I.6
+LOW_BIAS_BINS = 8
+Z_FIXED_RANGE = (-3.0, 3.0)  # fixed per-dim range of z ~ N(0, I) for the low-bias figure
+SWEEP_BINS = (4, 8, 16, 24, 32, 48, 64)  # appendix F: the metrics against the bin count
+
+
+# ----------------------------------------------------------------------------------------------------
+# quantization and plug-in estimators
+def minmax_range(*arrays: np.ndarray) -> list[tuple[float, float]]:
+    """Per-dim (min, max) pooled over all arrays (each (N_k, d)): the appendix I.6 range."""
+    x = np.concatenate([np.asarray(a, dtype=np.float64).reshape(len(a), -1) for a in arrays])
+    return [(float(lo), float(hi)) for lo, hi in zip(x.min(0), x.max(0))]
+
+
+def quantize(x: np.ndarray, ranges, bins: int) -> np.ndarray:
+    """(N, d) values -> (N, d) bin indices in 0..bins-1, `bins` equal bins over each dim's (lo, hi).
+
+    Values outside [lo, hi] go to the end bins (clipped); hi itself lands in the last bin; a
+    zero-width range puts everything in bin 0.
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+    if len(ranges) != x.shape[1]:
+        raise ValueError(f"{len(ranges)} ranges for {x.shape[1]} dims")
+    q = np.zeros(x.shape, dtype=np.int64)
+    for i, (lo, hi) in enumerate(ranges):
+        if hi > lo:
+            edges = np.linspace(lo, hi, bins + 1)
+            q[:, i] = np.digitize(x[:, i], edges[1:-1])
+    return q
+
+
+def joint_symbol(q: np.ndarray, bins: int) -> np.ndarray:
+    """(N, d) bin indices -> (N,) one symbol per row (d = 0 gives a constant)."""
+    if q.shape[1] == 0:
+        return np.zeros(len(q), dtype=np.int64)
+    return np.ravel_multi_index(tuple(q.T), (bins,) * q.shape[1])
+
+
+def entropy(symbols: np.ndarray) -> float:
+    """Plug-in entropy in nats of a discrete sample (N,)."""
+    return float(_scipy_entropy(np.unique(symbols, return_counts=True)[1]))
+
+
+def mutual_info(a: np.ndarray, b: np.ndarray) -> float:
+    """Plug-in I(A; B) = H(A) + H(B) - H(A, B) in nats, for two (N,) symbol arrays (clipped at 0)."""
+    ab = np.asarray(a, np.int64) * (int(np.max(b)) + 1) + np.asarray(b, np.int64)  # joint symbol
+    return max(entropy(a) + entropy(b) - entropy(ab), 0.0)
+
+
+# ----------------------------------------------------------------------------------------------------
+# the metrics of appendix E
+def skill_metrics(z: np.ndarray, s: np.ndarray, z_range, s_range, bins: int = PAPER_BINS) -> dict:
+    """I(Z; S), I(S; Z_i), SEPIN_i, SEPIN@k (k = 1..d) and WSEPIN on one binning. All in nats."""
+    qz, qs = quantize(z, z_range, bins), quantize(s, s_range, bins)
+    d = qz.shape[1]
+    s_sym = joint_symbol(qs, bins)
+    mi = mutual_info(s_sym, joint_symbol(qz, bins))
+    mi_dim = [mutual_info(s_sym, qz[:, i]) for i in range(d)]
+    # SEPIN_i = I(S; Z) - I(S; Z_{!=i}) (chain rule), >= 0 up to round-off
+    sepin = [max(mi - mutual_info(s_sym, joint_symbol(np.delete(qz, i, axis=1), bins)), 0.0)
+             for i in range(d)]
+    top = sorted(sepin, reverse=True)
+    out = {"mi": mi, "mi_per_dim": mi_dim, "sepin": sepin}
+    for k in range(1, d + 1):
+        out[f"sepin@{k}"] = float(np.mean(top[:k]))  # appendix E eq. (5)
+    total = sum(mi_dim)
+    out["wsepin"] = sum(m / total * v for m, v in zip(mi_dim, sepin)) if total > 0 else math.nan  # eq. (6)
+    return out
+
+
+def permutation_baseline(z, s, z_range, s_range, bins: int = PAPER_BINS, n_shuffles: int = 5,
+                         seed: int = 0) -> dict:
+    """Chance level: `skill_metrics` with z shuffled against s, averaged over seeded shuffles."""
+    rng = np.random.default_rng(seed)
+    runs = [skill_metrics(z[rng.permutation(len(z))], s, z_range, s_range, bins) for _ in range(n_shuffles)]
+    return {k: float(np.mean([r[k] for r in runs])) for k, v in runs[0].items() if not isinstance(v, list)}
+
+
+def evaluate(z, s, z_range, s_range, bins: int, seed: int = 0) -> dict:
+    """The metrics with their chance level, plus the estimator's settings, ready for metrics.json."""
+    out = skill_metrics(z, s, z_range, s_range, bins)
+    out["chance"] = permutation_baseline(z, s, z_range, s_range, bins, seed=seed)
+    out.update(n=len(z), bins=bins, z_range=[list(r) for r in z_range], s_range=[list(r) for r in s_range])
+    return out
+
+
+def coverage(xy: np.ndarray, ranges, bins: int = 32) -> int:
+    """Occupied cells of a bins^d grid (d = 1 or 2) over `ranges`; points outside are not counted."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(len(xy), -1)
+    hist, _ = np.histogramdd(xy, bins=bins, range=[tuple(r) for r in ranges])
+    return int(np.count_nonzero(hist))
+
+
+def evaluate_run(samples: dict, paper_ranges=None, seed: int = 0) -> dict:
+    """Paper-protocol (B = 32, min-max or given ranges) and low-bias (B = 8, fixed ranges) metrics.
+
+    `samples` holds z, s (the paper's N = 2000) and z_low, s_low, s_low_range (the low-bias sample).
+    """
+    z, s = samples["z"], samples["s"]
+    if paper_ranges is None:
+        paper_ranges = (minmax_range(z), minmax_range(s))
+    low_z_range = [Z_FIXED_RANGE] * z.shape[1]
+    return {
+        "paper": evaluate(z, s, paper_ranges[0], paper_ranges[1], PAPER_BINS, seed),
+        "low_bias": evaluate(samples["z_low"], samples["s_low"], low_z_range,
+                             [tuple(r) for r in samples["s_low_range"]], LOW_BIAS_BINS, seed),
+    }
+
+
+# ----------------------------------------------------------------------------------------------------
+# CLI: compare runs
+def _load_samples(run_dir: str) -> dict:
+    path = os.path.join(run_dir, "eval_samples.npz")
+    try:
+        with np.load(path) as f:
+            return {k: f[k] for k in ("z", "s", "z_low", "s_low", "s_low_range")}
+    except (OSError, KeyError, ValueError) as e:
+        raise SystemExit(f"metrics.py: error: cannot read {path}: {e}") from None
+
+
+def _plot_bin_sweep(names, samples, ranges, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [("mi", "I(Z; S_T)"), ("wsepin", "WSEPIN"), ("sepin@1", "SEPIN@1")]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for i, (name, smp) in enumerate(zip(names, samples)):
+        color = f"C{i % 10}"
+        rows = [skill_metrics(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
+        chance = [permutation_baseline(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
+        for ax, (k, _) in zip(axes, keys):
+            ax.plot(SWEEP_BINS, [r[k] for r in rows], "o-", color=color, label=name)
+            ax.plot(SWEEP_BINS, [c[k] for c in chance], ":", color=color)
+    for ax, (_, title) in zip(axes, keys):
+        ax.set(title=title, xlabel="bins per variable", ylabel="nats")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("metrics against the bin count (appendix F); dotted: permutation chance level", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Compare skill-discovery runs with the metrics of appendix E.")
+    p.add_argument("run_dirs", nargs="+", help="run directories holding eval_samples.npz")
+    p.add_argument("--out", default="metrics_vs_bins.png", help="the bin-count figure (appendix F)")
+    p.add_argument("--json", default=None, help="also write the table as JSON here")
+    a = p.parse_args(argv)
+
+    samples = [_load_samples(d) for d in a.run_dirs]
+    # appendix I.6: one range per variable, pooled over every run compared
+    ranges = (minmax_range(*[x["z"] for x in samples]), minmax_range(*[x["s"] for x in samples]))
+    names = [os.path.basename(os.path.normpath(d)) for d in a.run_dirs]
+    results = {n: evaluate_run(x, ranges) for n, x in zip(names, samples)}
+
+    width = max(len(n) for n in names)
+    n_paper, n_low = len(samples[0]["z"]), len(samples[0]["z_low"])
+    print(f"paper protocol: B = {PAPER_BINS}, N = {n_paper}, ranges pooled over the {len(names)} runs; "
+          f"low-bias: B = {LOW_BIAS_BINS}, N = {n_low}, fixed ranges; nats; chance = z permuted")
+    print(f"{'run':<{width}}  I(Z;S)  chance  SEPIN@1  chance  WSEPIN  chance  low-bias I  chance")
+    for n, r in results.items():
+        pp, lb = r["paper"], r["low_bias"]
+        print(f"{n:<{width}}  {pp['mi']:6.3f}  {pp['chance']['mi']:6.3f}  {pp['sepin@1']:7.3f}  "
+              f"{pp['chance']['sepin@1']:6.3f}  {pp['wsepin']:6.3f}  {pp['chance']['wsepin']:6.3f}  "
+              f"{lb['mi']:10.3f}  {lb['chance']['mi']:6.3f}")
+    _plot_bin_sweep(names, samples, ranges, a.out)
+    print(f"wrote {a.out}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return results
+
+
+if __name__ == "__main__":
+    sys.exit(main() and 0)
