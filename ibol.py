@@ -17,9 +17,17 @@ fresh samples of u. With --no-u, pi_s is an LSTM policy over the history, log pi
 auxiliary term (appendix J, figure 8, fourth row; the authors' released code cannot run this variant).
 Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
 
-Small default (= the paper's PointEnv settings, 5e3 epochs, about 5 minutes on two CPU cores):
+Small default (the paper's PointEnv settings but 2000 epochs, about 5 minutes on two CPU cores):
     python ibol.py --env PointEnv --beta 2.25e-3
+Paper settings (appendix J: 5e3 epochs, about 12 minutes):
+    python ibol.py --env PointEnv --beta 2.25e-3 --epochs 5000
 Ablation grid of appendix J: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u.
+
+Where the appendix is silent and this file departs from the authors' code (each behind a flag):
+the marginal log pi_s(g|s) is estimated once per epoch under the sampling policy instead of before each
+of the 4 gradient steps (--recompute-marginal restores that, at 1.7x the cost); the encoder reads s_0..s_T
+(--no-encode-final-state drops s_T as the code does); PointEnv states are normalized by statistics of
+random rollouts (appendix I.4; --no-obs-norm).
 Not here yet: the MuJoCo envs and the linearizer (appendix H, I.2-I.4), downstream tasks (I.5).
 """
 
@@ -55,10 +63,12 @@ class Args:
     """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
     seed: int = 1
     """seed of random, numpy, torch and the env"""
-    threads: int = 1
-    """torch CPU threads (width-32 networks run faster on one)"""
+    threads: int = 2
+    """torch CPU threads; 2 is 1.5x faster here for one run (benchmarks/ibol_epoch.py), use 1 per run when
+    running several runs side by side"""
     epochs: Optional[int] = None
-    """training epochs (appendix J: 5e3 on PointEnv; default: the env preset)"""
+    """training epochs (default: the env preset, 2000 on PointEnv to fit 6 minutes on 2 cores;
+    appendix J trains 5e3: --epochs 5000)"""
     num_trajectories: Optional[int] = None
     """trajectories sampled per epoch (appendix I.4: 64; default: the env preset)"""
     grad_steps: int = 4
@@ -108,7 +118,7 @@ class Args:
 
 # Env presets: the appendix's settings per env; the MuJoCo presets arrive with the linearizer.
 PRESETS = {
-    "PointEnv": dict(epochs=5000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45),
+    "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45),
 }
 EVAL_N = 2000  # appendix I.6: 2000 trajectories with z ~ r(z)
 EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
@@ -279,6 +289,21 @@ class TrajectoryEncoder(nn.Module):
         return self.mean(h), self.log_std(h).exp()
 
 
+def make_nets(args: Args, env) -> dict:
+    """pi_s, pi_z, the encoder and the state normalizer, sized from the env's spaces."""
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))
+    return {
+        "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden) if args.no_u
+                 else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden)),
+        "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden),
+        "encoder": TrajectoryEncoder(obs_dim, args.dim_z, args.hidden, args.encoder_init_std,
+                                     args.encoder_mean_scale),
+        "obs_norm": ObsNormalizer(*stats),
+    }
+
+
 # ----------------------------------------------------------------------------------------------------
 # the terms of the objective (appendix B, J)
 def kl_z(mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -388,6 +413,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
              "enc_in": states if args.encode_final_state else states[:, :-1]}
     if u is not None:
         batch["u"] = u
+    if u is not None and not args.recompute_marginal:
         batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
                                                        args.num_u_samples)
     return batch
@@ -489,19 +515,10 @@ def main(args: Args):
     torch.set_num_threads(args.threads)
     env = pointenv.make_batch_env(args.env, args.seed)
     env.action_space.seed(args.seed)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
     log_scale = -float(torch.log(high - low).sum())
 
-    nets = {
-        "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden) if args.no_u
-                 else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden)),
-        "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden),
-        "encoder": TrajectoryEncoder(obs_dim, args.dim_z, args.hidden, args.encoder_init_std,
-                                     args.encoder_mean_scale),
-        "obs_norm": ObsNormalizer(*(random_state_stats(env, 10_000, args.seed) if args.obs_norm
-                                    else (torch.zeros(obs_dim), torch.ones(obs_dim)))),
-    }
+    nets = make_nets(args, env)
     # One Adam over all three networks equals the authors' three Adams (its state is per parameter), and
     # one backward of loss_ez + loss_s gives each network only its own gradient (the return is detached).
     params = [p for net in nets.values() for p in net.parameters()]

@@ -1,0 +1,179 @@
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+import ibol
+from conftest import REPO, SMALL, TINY, run
+
+
+# ---------------------------------------------------------------------------------------------------
+# the terms of the objective on hand-checkable inputs
+def test_kl_z_closed_form():
+    mean, std = torch.tensor([[1.0, 0.0]]), torch.tensor([[1.0, 0.5]])
+    # 0.5 * sum(std^2 + mean^2 - 1 - 2 log std) = 0.5 * (1 + 1 - 1 - 0) + 0.5 * (0.25 - 1 + 2 log 2)
+    expected = 0.5 + 0.5 * (0.25 - 1 + 2 * math.log(2))
+    assert ibol.kl_z(mean, std).item() == pytest.approx(expected, rel=1e-6)
+    assert ibol.kl_z(torch.zeros(3, 2), torch.ones(3, 2)).tolist() == [0.0, 0.0, 0.0]
+
+
+def test_log_normal_matches_torch():
+    x, m, s = torch.randn(5, 2), torch.randn(5, 2), torch.rand(5, 2) + 0.1
+    ref = torch.distributions.Normal(m, s).log_prob(x).sum(-1)
+    torch.testing.assert_close(ibol.log_normal(x, m, s), ref)
+
+
+def test_beta_log_prob_matches_torch():
+    ab = torch.rand(7, 4) * 5 + 1.05
+    x = torch.rand(7, 2).clamp(1e-3, 1 - 1e-3)
+    ref = torch.distributions.Beta(ab[:, :2], ab[:, 2:]).log_prob(x).sum(-1)
+    torch.testing.assert_close(ibol.beta_log_prob(ab, ibol.beta_log_x(x)), ref)
+
+
+def policy_depending_on_u1(seed=0):
+    """A pi_s whose Beta parameters depend on the state and on u_1 only."""
+    torch.manual_seed(seed)
+    pi = ibol.BetaPolicy(obs_dim=2, cond_dim=2, act_dim=2, hidden=8)
+    with torch.no_grad():
+        pi.fc_c.weight[:, 1] = 0.0
+        pi.fc_c.weight[:, 0] *= 3
+    return pi
+
+
+def test_marginal_equals_conditional_when_pi_s_ignores_u():
+    pi = policy_depending_on_u1()
+    with torch.no_grad():
+        pi.fc_c.weight.zero_()
+    obs, x = torch.randn(3, 4, 2), torch.rand(3, 4, 2) * 0.9 + 0.05
+    log_x = ibol.beta_log_x(x)
+    exact = ibol.beta_log_prob(pi(obs, torch.zeros(2)), log_x)
+    torch.testing.assert_close(ibol.log_pi_s_marginal(pi, obs, log_x, num_u=10), exact)
+
+
+def test_marginal_against_quadrature():
+    """The L-sample estimate of log int N(u) pi_s(g | s, u) du against Gauss-Hermite quadrature over u_1."""
+    pi = policy_depending_on_u1()
+    obs, x = torch.randn(2, 3, 2), torch.rand(2, 3, 2) * 0.9 + 0.05
+    log_x = ibol.beta_log_x(x)
+    nodes, weights = np.polynomial.hermite_e.hermegauss(80)  # int f(u) N(u) du = sum w f(u_k) / sqrt(2 pi)
+    u = torch.tensor(np.stack([nodes, np.zeros_like(nodes)], 1), dtype=torch.float32)
+    with torch.no_grad():
+        log_p = ibol.beta_log_prob(pi(obs.unsqueeze(2), u), log_x.unsqueeze(2)).double()  # (2, 3, 80)
+    exact = torch.logsumexp(log_p + torch.tensor(np.log(weights / math.sqrt(2 * math.pi))), -1).float()
+    torch.manual_seed(1)
+    est = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=200_000, chunk=1)
+    torch.testing.assert_close(est, exact, atol=0.02, rtol=0)
+    assert est.shape == (2, 3)
+
+
+def test_losses_on_a_batch_have_the_paper_signs():
+    """With beta = lam = 0 and a constant return, the pi_s loss is -mean(sum_t log pi_s) * R."""
+    torch.manual_seed(0)
+    args = ibol.resolve_args(ibol.Args(beta=0.0, lam=0.0, num_u_samples=4, num_z_samples=3))
+    nets = {"pi_s": ibol.BetaPolicy(2, 2, 2, 8), "pi_z": ibol.BetaPolicy(2, 2, 2, 8),
+            "encoder": ibol.TrajectoryEncoder(2, 2, 8, 0.1, 10.0)}
+    obs, x = torch.randn(3, 5, 2), torch.rand(3, 5, 2) * 0.9 + 0.05
+    log_x = ibol.beta_log_x(x)
+    batch = {"obs": obs, "log_x": log_x, "enc_in": obs, "u": torch.randn(3, 2),
+             "log_pi_s_marginal": torch.zeros(3, 5)}
+    loss, info = ibol.ibol_losses(args, nets, batch, log_scale=0.0)
+    assert info["losses/kl_z"] > 0 and math.isfinite(loss.item())
+    # return = mean_t E_z log pi_z - 0 (marginal 0), so R = E_z log pi_z averaged over t
+    assert info["losses/return"] == pytest.approx(info["losses/log_pi_z"], rel=1e-5)
+    assert info["losses/encoder_skill"] == pytest.approx(-info["losses/log_pi_z"], rel=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------------
+# the CLI end to end
+def adam_steps(ckpt_path):
+    """Every parameter's Adam step count and whether its first moment is non-zero."""
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    states = ckpt["optimizer"]["state"]
+    return ckpt, [(int(s["step"]), bool(s["exp_avg"].abs().sum() > 0)) for s in states.values()]
+
+
+@pytest.mark.parametrize("variant", [[], ["--no-u"]])
+def test_cli_end_to_end_reaches_every_optimizer_step(tmp_path, variant):
+    run("ibol.py", *TINY, *variant, "--run-dir", "r", "--eval-every", "1", cwd=tmp_path)
+    r = tmp_path / "r"
+    for f in ("args.json", "checkpoint.pt", "eval_samples.npz", "metrics.json", "traces.png"):
+        assert (r / f).stat().st_size > 0, f
+    assert list(r.glob("events.out.tfevents.*"))
+    ckpt, steps = adam_steps(r / "checkpoint.pt")
+    n_params = sum(len(ckpt["model"][k]) for k in ("pi_s", "pi_z", "encoder"))  # the normalizer is apart
+    assert len(steps) == n_params  # every parameter of the three networks is optimized ...
+    assert all(step == 2 * 4 and moved for step, moved in steps)  # ... and got a gradient at every step
+    m = json.loads((r / "metrics.json").read_text())
+    assert m["policy"] == "mode" and m["epoch"] == 2
+    assert (m["paper"]["n"], m["paper"]["bins"], m["low_bias"]["n"], m["low_bias"]["bins"]) == (2000, 32, 20000, 8)
+    assert m["low_bias"]["s_range"] == [[-5.05, 5.05], [-5.05, 5.05]]
+    assert "chance" in m["paper"] and "chance" in m["low_bias"]
+    with np.load(r / "eval_samples.npz") as f:
+        assert f["z"].shape == (2000, 2) and f["s"].shape == (2000, 2) and f["s_low"].shape == (20000, 2)
+    assert json.loads((r / "args.json").read_text())["no_u"] == bool(variant)
+
+
+def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
+    four = ["--epochs", "4", *SMALL]
+    run("ibol.py", *four, "--run-dir", "a", cwd=tmp_path)
+    run("ibol.py", *four, "--run-dir", "b", cwd=tmp_path)
+    run("ibol.py", *TINY, "--run-dir", "c", cwd=tmp_path)  # 2 epochs, then resumed to 4
+    run("ibol.py", "--resume", "c/checkpoint.pt", "--epochs", "4", cwd=tmp_path)
+    ma, mb, mc = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in "abc")
+    assert ma == mb and ma["epoch"] == 4
+    assert mc == ma  # resuming reproduces the uninterrupted run exactly
+    for d in "bc":
+        with np.load(tmp_path / "a" / "eval_samples.npz") as fa, np.load(tmp_path / d / "eval_samples.npz") as fb:
+            for k in fa.files:
+                np.testing.assert_array_equal(fa[k], fb[k])
+    ka = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["model"]
+    kc = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=True)["model"]
+    for net in ka:
+        for name in ka[net]:
+            assert torch.equal(ka[net][name], kc[net][name]), (net, name)
+    # a different seed gives different numbers
+    run("ibol.py", *four, "--seed", "2", "--run-dir", "d", cwd=tmp_path)
+    assert json.loads((tmp_path / "d" / "metrics.json").read_text())["paper"]["mi"] != ma["paper"]["mi"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--env", "Nope"], "unknown env 'Nope'"),
+    (["--beta", "-1"], "--beta must be >= 0"),
+    (["--lam", "-0.5"], "--lam must be >= 0"),
+    (["--run-dir", "exists"], "exists"),
+    (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
+    (["--resume", "corrupt.pt"], "cannot read checkpoint corrupt.pt"),
+    (["--resume", "foreign.pt"], "not an ibol.py checkpoint"),
+])
+def test_bad_input_is_a_one_line_error(tmp_path, args, message):
+    (tmp_path / "exists").mkdir()
+    (tmp_path / "corrupt.pt").write_bytes(b"\x80\x02 definitely not a checkpoint")
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
+    proc = run("ibol.py", *TINY, *args, cwd=tmp_path, check=False)
+    assert proc.returncode != 0
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["corrupt.pt", "exists", "foreign.pt"]  # no run dir
+
+
+def test_runs_when_copied_alone(tmp_path):
+    """ibol.py with pointenv.py and metrics.py in an empty folder, nothing else on the path."""
+    for f in ("ibol.py", "pointenv.py", "metrics.py"):
+        shutil.copy(REPO / f, tmp_path / f)
+    run("ibol.py", *TINY, "--no-u", cwd=tmp_path)  # the copy in tmp_path is the one run
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("PointEnv__ibol__1__") and (run_dir / "metrics.json").exists()
+    assert not list(tmp_path.glob("tests"))
+
+
+def test_readme_quick_start_command_runs(tmp_path):
+    """The README's training command, with a tiny budget appended, runs as written."""
+    readme = (REPO / "README.md").read_text()
+    (cmd,) = [line.strip() for line in readme.splitlines() if line.strip().startswith("python ibol.py --env PointEnv")][:1]
+    args = cmd.split()[2:]
+    assert args == ["--env", "PointEnv", "--beta", "2.25e-3"]
+    run("ibol.py", *args, *TINY, "--run-dir", "q", cwd=tmp_path)
+    assert json.loads((tmp_path / "q" / "args.json").read_text())["beta"] == 2.25e-3

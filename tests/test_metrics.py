@@ -1,0 +1,157 @@
+"""Exact cases of the plug-in metrics (reference/baselines_and_metrics_notes.md section 6.5)."""
+import math
+
+import numpy as np
+import pytest
+
+import metrics as M
+from conftest import run
+
+K = 8
+LOG_K = math.log(K)
+R1 = [(-0.5, K - 0.5)]  # K bins whose centres are the integers 0..K-1
+R2 = R1 * 2
+
+
+def grid(repeats=5):
+    i, j = np.meshgrid(np.arange(K), np.arange(K), indexing="ij")
+    return np.repeat(i.ravel(), repeats), np.repeat(j.ravel(), repeats)
+
+
+def col(*xs):
+    return np.stack(xs, 1).astype(float)
+
+
+def test_quantize_edges_and_clipping():
+    q = M.quantize(np.array([[-1.0], [0.0], [0.49], [0.5], [1.0], [2.0]]), [(0.0, 1.0)], 2)
+    assert q.ravel().tolist() == [0, 0, 0, 1, 1, 1]  # outside -> end bins, hi -> last bin
+    assert M.quantize(np.ones((3, 1)), [(1.0, 1.0)], 32).ravel().tolist() == [0, 0, 0]
+
+
+def test_independence_on_full_grid_is_exactly_zero():
+    i, j = grid()
+    assert M.skill_metrics(col(i), col(j), R1, R1, K)["mi"] == pytest.approx(0.0, abs=1e-12)
+    r = M.skill_metrics(col(i, j), col(j), R2, R1, K)  # S depends on Z_2 only
+    assert r["mi_per_dim"][0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_random_independent_draws_are_near_zero():
+    rng = np.random.default_rng(0)
+    z, s = rng.integers(0, K, (2000, 1)), rng.integers(0, K, (2000, 1))
+    assert 0 < M.skill_metrics(z, s, R1, R1, K)["mi"] < 0.03
+
+
+def test_identity_gives_entropy_of_z():
+    i, j = grid()
+    z = col(i, j)
+    r = M.skill_metrics(z, z, R2, R2, K)
+    assert r["mi"] == pytest.approx(M.entropy(M.joint_symbol(M.quantize(z, R2, K), K)), abs=1e-12)
+    assert r["mi"] == pytest.approx(2 * LOG_K, abs=1e-12)
+    # continuous data: S = aZ + b with per-variable min-max edges bins exactly like Z
+    zc = np.random.default_rng(1).normal(size=(2000, 2))
+    rc = M.skill_metrics(zc, 3 * zc + 1, M.minmax_range(zc), M.minmax_range(3 * zc + 1), 32)
+    assert rc["mi"] == pytest.approx(M.entropy(M.joint_symbol(M.quantize(zc, M.minmax_range(zc), 32), 32)))
+
+
+def test_disentangled():
+    i, j = grid()
+    r = M.skill_metrics(col(i, j), col(i, j), R2, R2, K)
+    assert r["mi_per_dim"] == pytest.approx([LOG_K, LOG_K])
+    assert r["sepin"] == pytest.approx([LOG_K, LOG_K])
+    for k in ("sepin@1", "sepin@2", "wsepin"):
+        assert r[k] == pytest.approx(LOG_K)
+
+
+def test_one_active_latent():
+    i, j = grid()
+    r = M.skill_metrics(col(i, j), col(i, 0 * i), R2, R2, K)
+    assert r["sepin"] == pytest.approx([LOG_K, 0.0], abs=1e-12)
+    assert r["sepin@1"] == pytest.approx(LOG_K)
+    assert r["sepin@2"] == pytest.approx(LOG_K / 2)
+    assert r["wsepin"] == pytest.approx(LOG_K)  # rho = (1, 0)
+
+
+def test_xor_synergy():
+    i, j = grid()
+    r = M.skill_metrics(col(i, j), col((i + j) % K), R2, R1, K)
+    assert r["mi_per_dim"] == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert r["mi"] == pytest.approx(LOG_K)
+    assert r["sepin"] == pytest.approx([LOG_K, LOG_K])
+    assert math.isnan(r["wsepin"])  # 0/0: undefined, reported as NaN
+
+
+def test_redundant_latents():
+    i = np.repeat(np.arange(K), 40)
+    r = M.skill_metrics(col(i, i), col(i), R2, R1, K)
+    assert r["mi_per_dim"] == pytest.approx([LOG_K, LOG_K])
+    assert r["sepin@1"] == pytest.approx(0.0, abs=1e-12)
+    assert r["wsepin"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_constant_inputs():
+    i, j = grid()
+    r = M.skill_metrics(col(i, j), np.zeros((len(i), 2)), R2, R2, K)
+    assert r["mi"] == 0 and r["sepin@1"] == 0 and r["sepin@2"] == 0 and math.isnan(r["wsepin"])
+    r = M.skill_metrics(col(i, 0 * i), col(i, j), R2, R2, K)  # Z_2 constant
+    assert r["sepin"][1] == 0 and r["mi_per_dim"][1] == 0 and r["wsepin"] == pytest.approx(LOG_K)
+
+
+def test_coverage():
+    rng = [(0.0, 32.0), (0.0, 32.0)]
+    assert M.coverage(np.full((50, 2), 3.3), rng) == 1
+    centres = np.stack(np.meshgrid(np.arange(32) + 0.5, np.arange(32) + 0.5), -1).reshape(-1, 2)
+    assert M.coverage(centres, rng) == 1024
+    assert M.coverage(np.array([[32.0, 32.0]]), rng) == 1  # the upper edge lands in the last bin
+    assert M.coverage(np.array([[40.0, 1.0], [-1.0, 1.0]]), rng) == 0  # outside: not counted
+    assert M.coverage(np.array([[0.5], [1.5], [1.6]]), [(0.0, 32.0)]) == 2  # 1-d
+
+
+def test_permutation_baseline_matches_estimate_on_independent_data():
+    """Characterisation: at N = 2000, B = 32, 2-d/2-d the plug-in estimate of independent data is far
+    from 0 (the bias the chance level exposes), and the chance level matches it."""
+    rng = np.random.default_rng(0)
+    z, s = rng.normal(size=(2000, 2)), rng.normal(size=(2000, 2))
+    rz, rs = M.minmax_range(z), M.minmax_range(s)
+    est, chance = M.skill_metrics(z, s, rz, rs)["mi"], M.permutation_baseline(z, s, rz, rs)["mi"]
+    assert 3.0 < est < 5.5 and abs(est - chance) < 0.1
+
+
+def test_low_bias_fixed_ranges_see_scale():
+    """Min-max bins score a 1 cm skill spread like a 1 m one; fixed ranges do not."""
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(20000, 2))
+    fixed_s, fixed_z = [(-5.05, 5.05)] * 2, [M.Z_FIXED_RANGE] * 2
+    small, large = 0.01 * z + 0.6, 1.0 * z  # the small cloud sits inside one fixed bin, [0, 1.26]
+    minmax = [M.skill_metrics(z, s, M.minmax_range(z), M.minmax_range(s), 8)["mi"] for s in (small, large)]
+    assert minmax[0] == pytest.approx(minmax[1])
+    fixed = [M.skill_metrics(z, s, fixed_z, fixed_s, 8)["mi"] for s in (small, large)]
+    assert fixed[0] == 0.0 and fixed[1] > 1.0
+    # with an even B there is a bin edge at 0: a centimetre cloud around the origin still splits into
+    # quadrants and scores log 4 (what untrained policies partly score on this figure)
+    at_origin = M.skill_metrics(z, 0.01 * z, fixed_z, fixed_s, 8)["mi"]
+    assert at_origin == pytest.approx(math.log(4), abs=0.01)
+
+
+def fake_run(path, scale, seed, offset=0.0):
+    rng = np.random.default_rng(seed)
+    z, z_low = rng.normal(size=(2000, 2)), rng.normal(size=(20000, 2))
+    path.mkdir()
+    np.savez(path / "eval_samples.npz", z=z, s=scale * z + offset, z_low=z_low, s_low=scale * z_low + offset,
+             s_low_range=np.array([[-5.05, 5.05]] * 2))
+
+
+def test_cli_table_and_bin_figure(tmp_path):
+    fake_run(tmp_path / "spread", 1.0, 0)
+    fake_run(tmp_path / "tiny", 0.01, 1, offset=0.6)
+    out = run("metrics.py", "spread", "tiny", "--out", "fig.png", "--json", "m.json", cwd=tmp_path).stdout
+    rows = {line.split()[0]: [float(v) for v in line.split()[1:]] for line in out.splitlines()
+            if line.split() and line.split()[0] in ("spread", "tiny")}
+    # columns: I, chance, SEPIN@1, chance, WSEPIN, chance, low-bias I, chance
+    assert rows["spread"][0] > rows["spread"][1] + 1  # far above its chance level
+    assert rows["spread"][6] > 2.0 and rows["tiny"][6] < 0.01  # the fixed-range figure sees the scale
+    assert (tmp_path / "fig.png").stat().st_size > 10_000 and (tmp_path / "m.json").exists()
+
+
+def test_cli_missing_samples_is_a_clear_error(tmp_path):
+    proc = run("metrics.py", "nowhere", cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr

@@ -1,0 +1,53 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import pointenv
+
+
+def test_check_env_passes():
+    check_env(pointenv.PointEnv(), skip_render_check=True)
+    check_env(gym.make("PointEnv-v0").unwrapped, skip_render_check=True)
+
+
+def test_spaces_and_episode():
+    env = pointenv.PointEnv()
+    assert env.action_space.low.tolist() == pytest.approx([-0.1, -0.1])
+    assert env.observation_space.high.tolist() == pytest.approx([5.05, 5.05])
+    s, _ = env.reset(seed=3)
+    assert np.all(np.abs(s) <= 0.05) and s.dtype == np.float32
+    for t in range(50):
+        s2, r, term, trunc, _ = env.step(np.array([1.0, -1.0], np.float32))  # clipped to +-0.1
+        assert r == 0.0 and not term and trunc == (t == 49)
+        np.testing.assert_allclose(s2 - s, [0.1, -0.1], atol=1e-6)
+        s = s2
+    assert env.observation_space.contains(s)
+
+
+def test_batched_stepping_matches_gymnasium_env():
+    """PointBatch (the training scripts' fast path) must give exactly the gymnasium env's trajectories."""
+    n, rng = 5, np.random.default_rng(0)
+    batch = pointenv.make_batch_env("PointEnv", seed=0)
+    states = batch.reset(n)
+    envs = [pointenv.PointEnv() for _ in range(n)]
+    for e, s0 in zip(envs, states):
+        e.reset(seed=1)
+        e._state = s0.copy()  # start the gymnasium envs where the batch starts
+    for _ in range(50):
+        actions = rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32)  # also out of range, to test clipping
+        states = batch.step(actions)
+        singles = np.stack([e.step(a)[0] for e, a in zip(envs, actions)])
+        np.testing.assert_array_equal(states, singles)
+
+
+def test_batch_reset_is_seeded_and_in_range():
+    a = pointenv.make_batch_env("PointEnv", seed=7).reset(1000)
+    b = pointenv.make_batch_env("PointEnv", seed=7).reset(1000)
+    np.testing.assert_array_equal(a, b)
+    assert np.all(np.abs(a) <= 0.05) and a.std() > 0.02
+
+
+def test_unknown_env_raises():
+    with pytest.raises(ValueError, match="unknown env"):
+        pointenv.make_batch_env("Nope", seed=0)
