@@ -491,13 +491,13 @@ def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, titl
 
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
-    ckpt = None
+    ckpt, args_path = None, args.resume
     if args.resume:
         ckpt, run_dir, epochs = load_checkpoint(args.resume), os.path.dirname(os.path.abspath(args.resume)), args.epochs
         try:
             args = Args(**ckpt["args"])
         except TypeError as e:
-            fail(f"{args.resume} holds args this ibol.py does not know: {e}")
+            fail(f"{args_path} holds args this ibol.py does not know: {e}")
         args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
     if ckpt is None:
@@ -525,12 +525,18 @@ def main(args: Args):
     optimizer = torch.optim.Adam(params, lr=args.lr)
     start = 0
     if ckpt is not None:
-        for k, net in nets.items():
-            net.load_state_dict(ckpt["model"][k])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
-        start = ckpt["epoch"]
+        try:
+            for k, net in nets.items():
+                net.load_state_dict(ckpt["model"][k])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            start = int(ckpt["epoch"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
+                 f"{str(e).splitlines()[0][:200]}")
+        if start >= args.epochs:
+            fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = SummaryWriter(run_dir)
     if start == 0:

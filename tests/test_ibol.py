@@ -159,6 +159,17 @@ def test_bad_input_is_a_one_line_error(tmp_path, args, message):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["corrupt.pt", "exists", "foreign.pt"]  # no run dir
 
 
+def test_resume_refuses_mismatched_or_finished_checkpoints(tmp_path):
+    run("ibol.py", *TINY, "--run-dir", "r", cwd=tmp_path)
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    ckpt["model"]["pi_z"] = {"fc_s.weight": torch.zeros(3, 3)}
+    torch.save(ckpt, tmp_path / "edited.pt")
+    for args, message in ((["--resume", "edited.pt", "--epochs", "4"], "does not fit these networks"),
+                          (["--resume", "r/checkpoint.pt"], "already at epoch 2")):
+        proc = run("ibol.py", *args, cwd=tmp_path, check=False)
+        assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_runs_when_copied_alone(tmp_path):
     """ibol.py with pointenv.py and metrics.py in an empty folder, nothing else on the path."""
     for f in ("ibol.py", "pointenv.py", "metrics.py"):
