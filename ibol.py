@@ -137,6 +137,9 @@ def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
     if args.env not in pointenv.ENV_NAMES:
         fail(f"unknown env {args.env!r}; known: {', '.join(pointenv.ENV_NAMES)}")
+    if args.env not in PRESETS:
+        fail(f"IBOL on {args.env} runs on a linearizer, which this ibol.py does not support yet; "
+             f"supported: {', '.join(PRESETS)}")
     for k, v in PRESETS[args.env].items():
         if getattr(args, k) is None:
             setattr(args, k, v)

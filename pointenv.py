@@ -9,17 +9,37 @@ ignores it. The env is "already linearized", so IBOL and the baselines act on it
 env uses, so a training script can roll out 64 trajectories without 64 Python env objects; a test checks
 that both give identical trajectories for the same actions.
 
-Scripts import only `make_batch_env`, `ENV_NAMES` and the `PointEnv` class from here; the module is kept
-small because it is copied along with any single script.
+The MuJoCo part (appendix I.2, SPEC section 3): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah,
+Hopper and Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
+checkpoint written by linearizer_sac.py (a TorchScript module with its normalization inside, plus its
+metadata) without importing linearizer_sac.py.
+
+The module is kept small because it is copied along with any single script.
 """
 
 from __future__ import annotations
+
+import json
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.utils import seeding
 
-ENV_NAMES = ("PointEnv",)  # names accepted by `make_batch_env` and the scripts' --env
+# appendix I.2: horizon T, the location dims S^loc (also hidden from the linearizer's inputs)
+MUJOCO = {
+    "Ant": dict(id="Ant-v5", horizon=200, loc_dims=(0, 1), kwargs=dict(
+        exclude_current_positions_from_observation=False, include_cfrc_ext_in_observation=False,
+        terminate_when_unhealthy=False)),
+    "HalfCheetah": dict(id="HalfCheetah-v5", horizon=200, loc_dims=(0,), kwargs=dict(
+        exclude_current_positions_from_observation=False)),
+    "Hopper": dict(id="Hopper-v5", horizon=500, loc_dims=(0,), kwargs=dict(
+        exclude_current_positions_from_observation=False, terminate_when_unhealthy=False)),
+    "Humanoid": dict(id="Humanoid-v5", horizon=1000, loc_dims=(0, 1), kwargs=dict(  # keeps fall termination
+        exclude_current_positions_from_observation=False, include_cinert_in_observation=False,
+        include_cvel_in_observation=False, include_qfrc_actuator_in_observation=False,
+        include_cfrc_ext_in_observation=False)),
+}
+ENV_NAMES = ("PointEnv", *MUJOCO)  # names accepted by the scripts' --env
 
 MAX_ACTION = 0.1  # appendix J: a in [-0.1, 0.1]^2
 INIT_HALF_WIDTH = 0.05  # appendix J: s_0 ~ U[-0.05, 0.05]^2
@@ -108,3 +128,128 @@ def make_batch_env(name: str, seed: int, **kwargs) -> PointBatch:
     if name == "PointEnv":
         return PointBatch(seed, **kwargs)
     raise ValueError(f"unknown env {name!r}; known: {', '.join(ENV_NAMES)}")
+
+
+# ----------------------------------------------------------------------------------------------------
+# MuJoCo (appendix I.2) and the linearizer checkpoint (appendix H, SPEC section 4)
+def make_mujoco(name: str, horizon: int | None = None) -> gym.Env:
+    """gymnasium's v5 env with the authors' observations (obs dims 29/18/12/47) and horizon T."""
+    if name not in MUJOCO:
+        raise ValueError(f"unknown MuJoCo env {name!r}; known: {', '.join(MUJOCO)}")
+    spec = MUJOCO[name]
+    return gym.make(spec["id"], max_episode_steps=horizon or spec["horizon"], **spec["kwargs"])
+
+
+def load_linearizer(path: str, env_name: str | None = None):
+    """(policy, meta) from a linearizer_sac.py checkpoint; refuses one made for another env.
+
+    policy(obs (B, D) raw, goal (B, D) in [-1, 1]) -> deterministic action (B, A) in the env's units;
+    meta: env, macro_step, loc_dims, obs_dim, act_dim.
+    """
+    import torch
+
+    extra = {"meta.json": ""}
+    try:
+        policy = torch.jit.load(path, map_location="cpu", _extra_files=extra)
+        meta = json.loads(extra["meta.json"])
+    except Exception as e:  # a missing, truncated or foreign file
+        raise ValueError(f"{path} is not a linearizer checkpoint ({type(e).__name__})") from None
+    if env_name is not None and meta.get("env") != env_name:
+        raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
+    return policy.eval(), meta
+
+
+def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int):
+    """A worker process: steps a batch of MuJoCo envs under the frozen linearizer (or random actions)."""
+    import torch
+
+    torch.set_num_threads(1)
+    policy = load_linearizer(checkpoint, name)[0] if checkpoint else None
+    loc = list(MUJOCO[name]["loc_dims"])
+    envs, obs, done = [], None, None
+    while True:
+        cmd, data = conn.recv()
+        if cmd == "reset":  # data: one seed per env
+            while len(envs) < len(data):
+                envs.append(make_mujoco(name))
+            obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
+            done = np.zeros(len(data), bool)
+            conn.send(obs)
+        elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done
+            goals = torch.as_tensor(data, dtype=torch.float32)
+            trace = np.repeat(obs[:, None, loc], macro_step, 1)
+            for k in range(macro_step):
+                live = np.flatnonzero(~done)
+                if len(live) == 0:
+                    break
+                if policy is None:
+                    actions = [envs[i].action_space.sample() for i in live]
+                else:
+                    with torch.no_grad():
+                        actions = policy(torch.as_tensor(obs[live]), goals[live]).numpy()
+                for i, a in zip(live, actions):
+                    o, _, term, trunc, _ = envs[i].step(a)
+                    obs[i], done[i] = o, term or trunc
+                trace[:, k:] = obs[:, None, loc]
+            conn.send((obs.copy(), trace, done.copy()))
+        elif cmd == "close":
+            conn.close()
+            return
+
+
+class LinearizedBatch:
+    """n linearized MuJoCo envs stepped by worker processes (SPEC section 4, "The linearized environment").
+
+    The action is a goal g in [-1, 1]^D held for `macro_step` inner steps of the frozen deterministic
+    linearizer (checkpoint=None: uniform random inner actions, the coverage baseline); an env that
+    terminates holds its last observation. After `step`, `trace` (n, macro_step, len(loc_dims)) holds the
+    location at every inner step and `done` (n,) which envs have ended. Each worker steps a whole batch
+    per message: one process per env pays a pipe round trip per step, which is slower on two cores.
+    """
+
+    def __init__(self, name: str, checkpoint: str | None, seed: int, workers: int = 2,
+                 macro_step: int | None = None):
+        import multiprocessing as mp
+
+        self.meta = load_linearizer(checkpoint, name)[1] if checkpoint else {}
+        self.macro_step = macro_step or self.meta.get("macro_step", 1)
+        horizon = MUJOCO[name]["horizon"]
+        if horizon % self.macro_step:
+            raise ValueError(f"macro step {self.macro_step} does not divide {name}'s horizon {horizon}")
+        self.name, self.horizon = name, horizon // self.macro_step
+        env = make_mujoco(name)
+        dim = env.observation_space.shape[0]
+        self.observation_space = env.observation_space
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        self.loc_dims = MUJOCO[name]["loc_dims"]
+        env.close()
+        self.np_random, _ = seeding.np_random(seed)
+        ctx = mp.get_context("spawn")  # no fork: torch's thread pools do not survive it
+        self._conns, self._procs = [], []
+        for _ in range(workers):
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_linearized_worker, args=(child, name, checkpoint, self.macro_step),
+                            daemon=True)
+            p.start()
+            self._conns.append(parent)
+            self._procs.append(p)
+        self._split = None
+
+    def reset(self, n: int) -> np.ndarray:
+        seeds = self.np_random.integers(0, 2**31 - 1, n)
+        self._split = np.array_split(np.arange(n), len(self._conns))
+        for c, idx in zip(self._conns, self._split):
+            c.send(("reset", seeds[idx]))
+        return np.concatenate([c.recv() for c in self._conns])
+
+    def step(self, goals: np.ndarray) -> np.ndarray:
+        for c, idx in zip(self._conns, self._split):
+            c.send(("step", np.asarray(goals, np.float32)[idx]))
+        obs, trace, done = zip(*[c.recv() for c in self._conns])
+        self.trace, self.done = np.concatenate(trace), np.concatenate(done)
+        return np.concatenate(obs)
+
+    def close(self):
+        for c, p in zip(self._conns, self._procs):
+            c.send(("close", None))
+            p.join(timeout=5)

@@ -1,0 +1,505 @@
+"""The linearizer of IBOL (Kim, Park, Kim, ICML 2021): goal-conditioned SAC, appendix H, I.3 and I.4.
+
+A policy pi_lin(a | s, g) learns to move the agent's (normalized) state along the direction of a goal
+g in [-1, 1]^D, D = the full observation dimension. It is trained with SAC on the inner-product reward
+of appendix H: cut each episode into macro steps of l env steps; macro step i earns
+<g, s_{(i+1)l} - s_{il}> on normalized states, [code] divided by sqrt(D) and spread evenly over its l
+steps. The location dims (x-y, or x) are hidden from the policy and the Q functions (appendix I.2), but
+still count in the reward. The goal is drawn once per episode from 2 Beta(a, a) - 1 per dim ([code]).
+
+SAC (appendix I.4): tanh-Gaussian policy, twin Q, automatic entropy with initial alpha 0.1 and target
+-dim(A)/2, tau 0.005, gamma 0.99, Adam 3e-4, 4 gradient steps per epoch, 10 trajectories per epoch (5 for
+Humanoid), with a replay buffer of 1e6 and minibatch 2048 or without one (4 full-batch steps on fresh
+data, rewards normalized by an EMA of their mean/std; [code] the Ant setting). [code] time-limit steps
+are terminal and the target networks are updated once per epoch.
+
+Evaluation (appendix H): the state coverage of 2000 trajectories whose goals vary only in the location
+dims, on a 32 x 32 grid (32 bins in 1-d), beside that of uniformly random actions over the same horizon
+and ranges; the x-y traces of goals along 8 directions.
+
+Output: `linearizer.pt`, a TorchScript module (the deterministic policy tanh(mean) with its state
+normalization and the hidden dims inside) plus its metadata (env, l, hidden dims), which
+`pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` to resume training.
+
+Small default (2 x 256, 600 epochs):                  python linearizer_sac.py --env Ant
+Paper settings (2 x 1024, 1e5 epochs; days on a CPU): python linearizer_sac.py --env Ant --paper
+(Not yet measured: whether the small default's schedule, 4 SAC steps per 2000 env steps as in the paper,
+learns to follow goals within half an hour on two cores; see the open linearizer issue.)
+Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
+Left out: D'Kitty (no ROBEL for current MuJoCo).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass
+from typing import Literal, Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+import metrics
+import pointenv
+
+
+@dataclass
+class Args:
+    env: str = "Ant"
+    """MuJoCo env (pointenv.MUJOCO): Ant, HalfCheetah, Hopper, Humanoid"""
+    exp_name: str = "linearizer"
+    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    seed: int = 1
+    """seed of random, numpy, torch and the envs"""
+    threads: int = 1
+    """torch CPU threads"""
+    paper: bool = False
+    """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid)"""
+    epochs: Optional[int] = None
+    """training epochs (default: 600 small, the paper's count with --paper)"""
+    hidden: Optional[int] = None
+    """width of the 2-layer policy and Q networks (default: 256 small, 1024 with --paper)"""
+    trajectories: Optional[int] = None
+    """trajectories per epoch (appendix I.4: 10, 5 for Humanoid)"""
+    grad_steps: int = 4
+    """SAC gradient steps per epoch (appendix I.4: 4)"""
+    replay_buffer: Optional[bool] = None
+    """use a replay buffer of --buffer-size with minibatches of --batch-size ([code] all but Ant);
+    without one, 4 full-batch steps on fresh data with EMA-normalized rewards ([code] Ant)"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity in transitions (appendix I.4: 1e6)"""
+    batch_size: int = 2048
+    """minibatch size with the replay buffer (appendix I.4: 2048)"""
+    lr: float = 3e-4
+    """Adam learning rate of policy, Q functions and alpha (appendix I.4: 3e-4)"""
+    gamma: float = 0.99
+    """discount (appendix I.4)"""
+    tau: float = 0.005
+    """target smoothing coefficient (appendix I.4), applied once per epoch ([code])"""
+    alpha: float = 0.1
+    """initial entropy coefficient (appendix I.4: 0.1), tuned automatically"""
+    target_entropy_scale: float = 0.5
+    """target entropy = -scale * dim(A) (appendix I.4: -dim(A)/2)"""
+    goal_prior_beta: Optional[float] = None
+    """a of the goal prior 2 Beta(a, a) - 1 (appendix I.4: 1 for Ant and Humanoid, 2 otherwise)"""
+    reward: Literal["inner", "euclidean"] = "inner"
+    """inner: <g, s_{(i+1)l} - s_{il}> (appendix H); euclidean: HIRO-style distance (figure 6)"""
+    macro_step: int = 10
+    """l, the macro step of the reward (appendix H: 10; figure 6 compares 1, 10, 100)"""
+    alive_bonus: Optional[float] = None
+    """reward added per step (appendix I.2: 0.03 for Humanoid, 0 otherwise)"""
+    reward_ema: float = 0.99
+    """keep rate of the EMA of the reward mean/std without a replay buffer ([code] 0.99)"""
+    norm_trajectories: int = 200
+    """random-action trajectories of length 50 for the state statistics (appendix I.4: 10000)"""
+    eval_trajectories: int = 2000
+    """trajectories for the state coverage (appendix H: 2000)"""
+    eval_every: int = 0
+    """epochs between evaluations (0: only at the end)"""
+    workers: int = 2
+    """evaluation worker processes"""
+    checkpoint_every: int = 100
+    """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    run_dir: Optional[str] = None
+    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+
+
+ENV_PRESETS = {  # appendix I.2-I.4 and [code]
+    "Ant": dict(goal_prior_beta=1.0, replay_buffer=False, trajectories=10, alive_bonus=0.0, paper_epochs=100_000),
+    "HalfCheetah": dict(goal_prior_beta=2.0, replay_buffer=True, trajectories=10, alive_bonus=0.0, paper_epochs=100_000),
+    "Hopper": dict(goal_prior_beta=2.0, replay_buffer=True, trajectories=10, alive_bonus=0.0, paper_epochs=100_000),
+    "Humanoid": dict(goal_prior_beta=1.0, replay_buffer=True, trajectories=5, alive_bonus=0.03, paper_epochs=300_000),
+}
+POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
+SMALL = dict(epochs=600, hidden=256)
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+def fail(msg: str):
+    print(f"linearizer_sac.py: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def resolve_args(args: Args) -> Args:
+    """Validate, and fill the env and size presets into every field left at None."""
+    if args.env not in ENV_PRESETS:
+        fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
+    preset = ENV_PRESETS[args.env]
+    sizes = dict(epochs=preset["paper_epochs"], hidden=1024) if args.paper else SMALL
+    for k, v in {**preset, **sizes}.items():
+        if hasattr(args, k) and getattr(args, k) is None:
+            setattr(args, k, v)
+    horizon = pointenv.MUJOCO[args.env]["horizon"]
+    if args.macro_step < 1 or horizon % args.macro_step:
+        fail(f"--macro-step {args.macro_step} must divide {args.env}'s horizon {horizon}")
+    for k in ("epochs", "hidden", "trajectories", "grad_steps", "batch_size", "eval_trajectories",
+              "workers", "checkpoint_every", "norm_trajectories", "threads"):
+        if getattr(args, k) < 1:
+            fail(f"--{k.replace('_', '-')} must be >= 1")
+    if not (args.goal_prior_beta > 0 and args.lr > 0 and args.alpha > 0 and 0 < args.gamma <= 1):
+        fail("--goal-prior-beta, --lr, --alpha must be > 0 and --gamma in (0, 1]")
+    return args
+
+
+def atomic_save(obj, path: str, save=torch.save):
+    tmp = f"{path}.tmp{os.getpid()}"
+    save(obj, tmp)
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------------------
+# networks (appendix I.3: tanh in the policy, ReLU in Q)
+class Inputs(nn.Module):
+    """[normalized state with the location dims zeroed (appendix I.2, [code]), goal] as one vector."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor, hidden_dims):
+        super().__init__()
+        mask = torch.ones_like(mean)
+        mask[list(hidden_dims)] = 0.0
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("std", std.float())
+        self.register_buffer("mask", mask.float())
+
+    def forward(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return torch.cat([(obs - self.mean) / self.std * self.mask, goal], -1)
+
+
+def mlp(n_in: int, hidden: int, n_out: int, act) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), act(), nn.Linear(hidden, hidden), act(), nn.Linear(hidden, n_out))
+
+
+class Actor(nn.Module):
+    """tanh-Gaussian pi_lin(a | s, g), rescaled to the env's action box."""
+
+    def __init__(self, inputs: Inputs, dim: int, act_dim: int, hidden: int, low, high):
+        super().__init__()
+        self.inputs = inputs
+        self.net = mlp(2 * dim, hidden, 2 * act_dim, nn.Tanh)
+        self.register_buffer("scale", torch.as_tensor((high - low) / 2, dtype=torch.float32))
+        self.register_buffer("bias", torch.as_tensor((high + low) / 2, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The deterministic action tanh(mean), in env units: what the linearized env runs."""
+        mean, _ = self.net(self.inputs(obs, goal)).chunk(2, -1)
+        return torch.tanh(mean) * self.scale + self.bias
+
+    def sample(self, obs: torch.Tensor, goal: torch.Tensor):
+        """-> action in [-1, 1] (reparameterized) and its log-probability (with the tanh correction)."""
+        mean, log_std = self.net(self.inputs(obs, goal)).chunk(2, -1)
+        log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        normal = torch.distributions.Normal(mean, log_std.exp())
+        pre = normal.rsample()
+        a = torch.tanh(pre)
+        log_prob = (normal.log_prob(pre) - torch.log(1 - a.pow(2) + 1e-6)).sum(-1)
+        return a, log_prob
+
+
+class QNet(nn.Module):
+    def __init__(self, inputs: Inputs, dim: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.inputs = inputs
+        self.net = mlp(2 * dim + act_dim, hidden, 1, nn.ReLU)
+
+    def forward(self, obs, goal, a):
+        return self.net(torch.cat([self.inputs(obs, goal), a], -1)).squeeze(-1)
+
+
+# ----------------------------------------------------------------------------------------------------
+# rewards (appendix H)
+def inner_product_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
+    """states_n (n, T + 1, D) normalized, goal (n, D) -> rewards (n, T).
+
+    Macro step i earns <g, s_{(i+1)l} - s_{il}> / sqrt(D), spread evenly over its l steps ([code]).
+    """
+    n, t1, dim = states_n.shape
+    starts = states_n[:, :-1:macro_step]  # (n, T / l, D)
+    ends = states_n[:, macro_step::macro_step]
+    r = ((ends - starts) * goal[:, None]).sum(-1) / math.sqrt(dim) / macro_step  # (n, T / l)
+    return r.repeat_interleave(macro_step, 1)
+
+
+def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int, pos_dims: int) -> torch.Tensor:
+    """HIRO-style (figure 6): at each step of macro step i, -||s_{t+1} - (s_{il} + g)|| over the position
+    dims (the velocity dims are excluded from the goal), in normalized coordinates."""
+    n, t1, dim = states_n.shape
+    starts = states_n[:, :-1:macro_step, :pos_dims].repeat_interleave(macro_step, 1)  # (n, T, P)
+    target = starts + goal[:, None, :pos_dims]
+    return -(states_n[:, 1:, :pos_dims] - target).norm(dim=-1) / math.sqrt(pos_dims)
+
+
+# ----------------------------------------------------------------------------------------------------
+def random_state_stats(env_name: str, n: int, seed: int, length: int = 50):
+    """Mean/std of the states of n random-action trajectories of `length` steps (appendix I.4)."""
+    env = pointenv.make_mujoco(env_name, horizon=length)
+    env.action_space.seed(seed)
+    states = []
+    for i in range(n):
+        o, _ = env.reset(seed=seed + i)
+        states.append(o)
+        for _ in range(length):
+            o, _, term, trunc, _ = env.step(env.action_space.sample())
+            states.append(o)
+            if term:
+                break
+    env.close()
+    s = np.stack(states)
+    return torch.as_tensor(s.mean(0), dtype=torch.float32), torch.as_tensor(s.std(0) + 1e-8, dtype=torch.float32)
+
+
+def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
+    """One episode per env in lockstep with the stochastic policy -> states (n, T+1, D), actions
+    (n, T, A) in [-1, 1], alive mask (n, T) (0 after a termination)."""
+    n = len(envs)
+    obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]).astype(np.float32)
+    states, actions, alive = [obs], [], []
+    live = np.ones(n, bool)
+    for _ in range(horizon):
+        with torch.no_grad():
+            a, _ = actor.sample(torch.as_tensor(obs), goals)
+        a_env = (a * actor.scale + actor.bias).numpy()
+        alive.append(live.copy())
+        for i in np.flatnonzero(live):
+            o, _, term, _, _ = envs[i].step(a_env[i])
+            obs[i] = o
+            live[i] = not term
+        states.append(obs.copy())
+        actions.append(a.numpy())
+    return (torch.as_tensor(np.stack(states, 1)), torch.as_tensor(np.stack(actions, 1)),
+            torch.as_tensor(np.stack(alive, 1), dtype=torch.float32))
+
+
+def evaluate(args: Args, lin_path: str, run_dir: str, epoch: int) -> dict:
+    """State coverage of the linearizer against random actions (appendix H), and the traces figure."""
+    loc = pointenv.MUJOCO[args.env]["loc_dims"]
+    rng = np.random.default_rng(args.seed + 10_000)
+    horizon = pointenv.MUJOCO[args.env]["horizon"]
+    dim = pointenv.make_mujoco(args.env).observation_space.shape[0]
+    goals = np.zeros((args.eval_trajectories, dim), np.float32)  # goals vary only in the location dims
+    goals[:, list(loc)] = 2 * rng.beta(args.goal_prior_beta, args.goal_prior_beta, (len(goals), len(loc))) - 1
+    angles = np.arange(8) * np.pi / 4  # 8 directions for the figure (1-d: 8 evenly spaced x-goals)
+    directions = (np.stack([np.cos(angles), np.sin(angles)], 1) if len(loc) == 2
+                  else np.linspace(-1, 1, 8)[:, None])
+    fig_goals = np.zeros((8, dim), np.float32)
+    fig_goals[:, list(loc)] = directions
+    paths = {}
+    for key, ckpt, g in (("linearizer", lin_path, np.concatenate([goals, fig_goals])),
+                         ("random", None, goals)):
+        batch = pointenv.LinearizedBatch(args.env, ckpt, args.seed + 10_000, args.workers, macro_step=horizon)
+        batch.reset(len(g))
+        batch.step(g)
+        paths[key] = batch.trace  # (n, T, len(loc))
+        batch.close()
+    lin, fig_paths, rnd = paths["linearizer"][:-8], paths["linearizer"][-8:], paths["random"]
+    ranges = metrics.minmax_range(lin.reshape(-1, len(loc)), rnd.reshape(-1, len(loc)))  # the same ranges
+    cov = {k: metrics.coverage(p.reshape(-1, len(loc)), ranges) for k, p in (("linearizer", lin), ("random", rnd))}
+    result = {"epoch": epoch, "env": args.env, "trajectories": len(lin), "bins": 32, "cells": 32 ** len(loc),
+              "ranges": ranges, "coverage": cov["linearizer"], "coverage_random": cov["random"],
+              "coverage_ratio": cov["linearizer"] / max(cov["random"], 1), "policy": "mode"}
+    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    plot_traces(fig_paths, directions, result, os.path.join(run_dir, "traces.png"),
+                f"{os.path.basename(run_dir)}  epoch {epoch}")
+    return result
+
+
+def plot_traces(paths, directions, result, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import hsv_to_rgb
+
+    fig, ax = plt.subplots(figsize=(5.5, 5.2))
+    for i, (p, d) in enumerate(zip(paths, directions)):
+        c = hsv_to_rgb([(i / len(paths)) % 1.0, 0.9, 0.85])
+        if p.shape[1] == 2:
+            ax.plot(p[:, 0], p[:, 1], color=c, lw=1.3)
+            ax.plot(*p[-1], "o", color=c, ms=3)
+        else:  # 1-d location: x against time
+            ax.plot(np.arange(len(p)), p[:, 0], color=c, lw=1.3, label=f"g_x = {d[0]:+.2f}")
+    ax.set_title(f"goals along 8 directions; coverage {result['coverage']}/{result['cells']} "
+                 f"(random {result['coverage_random']})", fontsize=9)
+    if paths.shape[-1] == 2:
+        ax.set_aspect("equal")
+    else:
+        ax.set(xlabel="step", ylabel="x")
+        ax.legend(fontsize=6)
+    ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def export_linearizer(actor: Actor, args: Args, path: str):
+    """The deterministic policy with its normalization inside, as TorchScript, with its metadata."""
+    meta = {"env": args.env, "macro_step": args.macro_step, "loc_dims": list(pointenv.MUJOCO[args.env]["loc_dims"]),
+            "obs_dim": int(actor.inputs.mean.numel()), "act_dim": int(actor.scale.numel()), "reward": args.reward}
+    scripted = torch.jit.script(actor.eval())
+    atomic_save(scripted, path, save=lambda m, p: torch.jit.save(m, p, _extra_files={"meta.json": json.dumps(meta)}))
+    actor.train()
+
+
+# ----------------------------------------------------------------------------------------------------
+def critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha):
+    """0.5 MSE of both Q functions to r + gamma (1 - d) (min Q'(s', a') - alpha log pi(a' | s'))."""
+    obs, goal, a, r, nxt, done = batch
+    with torch.no_grad():
+        a2, logp2 = actor.sample(nxt, goal)
+        target = r + args.gamma * (1 - done) * (torch.min(q1_t(nxt, goal, a2), q2_t(nxt, goal, a2)) - alpha * logp2)
+    return 0.5 * ((q1(obs, goal, a) - target).pow(2).mean() + (q2(obs, goal, a) - target).pow(2).mean())
+
+
+def actor_loss(batch, actor, q1, q2, alpha):
+    """E[alpha log pi(a | s) - min Q(s, a)], a ~ pi reparameterized; also returns log pi (detached)."""
+    obs, goal = batch[0], batch[1]
+    a, logp = actor.sample(obs, goal)
+    return (alpha * logp - torch.min(q1(obs, goal, a), q2(obs, goal, a))).mean(), logp.detach()
+
+
+def alpha_loss(log_alpha, logp, target_entropy):
+    """Automatic entropy adjustment: -log alpha (log pi + H_target)."""
+    return -(log_alpha * (logp + target_entropy)).mean()
+
+
+def main(args: Args):
+    args = resolve_args(args)
+    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    if os.path.exists(run_dir):
+        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "args.json"), "w") as f:
+        json.dump(vars(args), f, indent=1)
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    horizon, loc = pointenv.MUJOCO[args.env]["horizon"], pointenv.MUJOCO[args.env]["loc_dims"]
+    envs = [pointenv.make_mujoco(args.env) for _ in range(args.trajectories)]
+    for i, e in enumerate(envs):
+        e.action_space.seed(args.seed + i)
+    dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
+    low, high = envs[0].action_space.low, envs[0].action_space.high
+
+    mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
+    inputs = Inputs(mean, std, loc)
+    actor = Actor(inputs, dim, act_dim, args.hidden, low, high)
+    q1, q2 = QNet(inputs, dim, act_dim, args.hidden), QNet(inputs, dim, act_dim, args.hidden)
+    q1_t, q2_t = QNet(inputs, dim, act_dim, args.hidden), QNet(inputs, dim, act_dim, args.hidden)
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    log_alpha = torch.tensor(math.log(args.alpha), requires_grad=True)
+    target_entropy = -args.target_entropy_scale * act_dim  # appendix I.4: -dim(A)/2
+    q_opt = torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], lr=args.lr)
+    pi_opt = torch.optim.Adam(actor.net.parameters(), lr=args.lr)
+    a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
+
+    buffer = None
+    if args.replay_buffer:
+        buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
+                  (("obs", dim), ("goal", dim), ("a", act_dim), ("r", 1), ("next", dim), ("done", 1))}
+        buf_n, buf_i = 0, 0
+    r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    lin_path = os.path.join(run_dir, "linearizer.pt")
+    steps = args.trajectories * horizon
+    t0, result = time.time(), None
+    bar = tqdm(range(args.epochs), desc="linearizer", mininterval=1.0, disable=None)
+    for epoch in bar:
+        a_ = args.goal_prior_beta
+        goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, dim)) - 1, dtype=torch.float32)
+        states, actions, alive = collect(envs, actor, goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
+        states_n = (states - mean) / std
+        if args.reward == "inner":
+            rewards = inner_product_reward(states_n, goals, args.macro_step)
+        else:
+            rewards = euclidean_reward(states_n, goals, args.macro_step, POS_DIMS[args.env])
+        rewards = rewards + args.alive_bonus
+        done = torch.zeros_like(rewards)
+        done[:, -1] = 1.0  # [code] the time-limit step is terminal
+        done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(len(alive), 1)], 1))  # termination
+        keep = alive.reshape(-1) > 0
+        flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, dim)[keep],
+                actions.reshape(-1, act_dim)[keep], rewards.reshape(-1, 1)[keep], states[:, 1:].reshape(-1, dim)[keep],
+                done.reshape(-1, 1)[keep]]
+        if buffer is not None:
+            m = len(flat[0])
+            idx = (torch.arange(m) + buf_i) % args.buffer_size
+            for k, v in zip(buffer, flat):
+                buffer[k][idx] = v
+            buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
+        else:  # [code] EMA of the batch reward mean/variance, updated before use, then (r - mean) / std
+            bm, bv = flat[3].mean().item(), flat[3].var().item()
+            r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
+            r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
+            flat[3] = (flat[3] - r_mean) / math.sqrt(r_var + 1e-8)
+        for _ in range(args.grad_steps):
+            if buffer is not None:
+                j = torch.randint(0, buf_n, (args.batch_size,))
+                batch = [buffer[k][j] for k in buffer]
+            else:
+                batch = flat
+            batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
+            alpha = log_alpha.exp().detach()
+            q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
+            q_opt.zero_grad()
+            q_loss.backward()
+            q_opt.step()
+            pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
+            pi_opt.zero_grad()
+            pi_loss.backward()
+            pi_opt.step()
+            a_loss = alpha_loss(log_alpha, logp, target_entropy)
+            a_opt.zero_grad()
+            a_loss.backward()
+            a_opt.step()
+        with torch.no_grad():  # [code] target networks once per epoch
+            for net, tgt in ((q1, q1_t), (q2, q2_t)):
+                for p, pt in zip(net.net.parameters(), tgt.net.parameters()):
+                    pt.mul_(1 - args.tau).add_(args.tau * p)
+        done_epochs = epoch + 1
+        if done_epochs % 10 == 0 or done_epochs == args.epochs:
+            sps = done_epochs * steps / (time.time() - t0)
+            moved = (states[:, -1, list(loc)] - states[:, 0, list(loc)]).norm(dim=-1).mean().item()
+            for k, v in (("losses/q", q_loss.item()), ("losses/policy", pi_loss.item()),
+                         ("losses/alpha", log_alpha.exp().item()), ("losses/log_pi", logp.mean().item()),
+                         ("charts/reward", rewards.sum(1).mean().item()), ("charts/distance_moved", moved),
+                         ("charts/SPS", sps)):
+                writer.add_scalar(k, v, done_epochs)
+            bar.set_postfix(ret=f"{rewards.sum(1).mean().item():.2f}", moved=f"{moved:.2f}",
+                            alpha=f"{log_alpha.exp().item():.3f}", sps=f"{sps:.0f}", refresh=False)
+        last = done_epochs == args.epochs
+        if done_epochs % args.checkpoint_every == 0 or last:
+            export_linearizer(actor, args, lin_path)
+            atomic_save({"algo": "linearizer_sac", "args": vars(args), "epoch": done_epochs,
+                         "model": {"actor": actor.state_dict(), "q1": q1.state_dict(), "q2": q2.state_dict(),
+                                   "q1_t": q1_t.state_dict(), "q2_t": q2_t.state_dict(), "log_alpha": log_alpha.detach()},
+                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(), "alpha": a_opt.state_dict()}},
+                        os.path.join(run_dir, "checkpoint.pt"))
+        if last or (args.eval_every and done_epochs % args.eval_every == 0):
+            result = evaluate(args, lin_path, run_dir, done_epochs)
+            writer.add_scalar("eval/coverage", result["coverage"], done_epochs)
+            writer.add_scalar("eval/coverage_random", result["coverage_random"], done_epochs)
+    writer.close()
+    for e in envs:
+        e.close()
+    print(f"{run_dir}: epoch {result['epoch']}  coverage {result['coverage']}/{result['cells']} "
+          f"(random actions {result['coverage_random']}, ratio {result['coverage_ratio']:.2f}, "
+          f"{result['trajectories']} trajectories)  {time.time() - t0:.0f}s")
+    return run_dir
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

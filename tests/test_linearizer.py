@@ -1,0 +1,132 @@
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import pointenv
+from conftest import REPO, run
+
+TINY_LIN = ["--epochs", "2", "--trajectories", "2", "--hidden", "32", "--eval-trajectories", "6",
+            "--norm-trajectories", "2", "--batch-size", "64"]
+
+
+@pytest.mark.parametrize("name, obs_dim, loc", [("Ant", 29, (0, 1)), ("HalfCheetah", 18, (0,)),
+                                                ("Hopper", 12, (0,)), ("Humanoid", 47, (0, 1))])
+def test_mujoco_factory(name, obs_dim, loc):
+    env = pointenv.make_mujoco(name)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (obs_dim,) and pointenv.MUJOCO[name]["loc_dims"] == loc
+    assert env.spec.max_episode_steps == pointenv.MUJOCO[name]["horizon"]
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert env.unwrapped.data.qpos[0] == pytest.approx(info["x_position"])  # obs[0] is x
+    env.close()
+
+
+def test_inner_product_reward_on_a_hand_made_trajectory():
+    import linearizer_sac as L
+
+    # D = 4, T = 4, l = 2: states move by +1 in dim 0 every step, goal e_0
+    states = torch.zeros(1, 5, 4)
+    states[0, :, 0] = torch.arange(5.0)
+    goal = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    r = L.inner_product_reward(states, goal, macro_step=2)
+    # each macro step moves 2 along g: <g, delta> / sqrt(D) = 2 / 2 = 1, spread over l = 2 steps
+    assert r.tolist() == [[0.5, 0.5, 0.5, 0.5]]
+    assert L.inner_product_reward(states, -goal, macro_step=4).tolist() == [[-0.5, -0.5, -0.5, -0.5]]
+    # Euclidean (HIRO-style): target s_{il} + g over the position dims; exact tracking gives 0
+    s2 = torch.zeros(1, 3, 4)
+    s2[0, 1:, 0] = 1.0
+    r2 = L.euclidean_reward(s2, goal, macro_step=2, pos_dims=2)
+    assert r2[0, 0].item() == pytest.approx(-(1 - 1) / math.sqrt(2)) and r2[0, 1].item() == 0.0
+
+
+@pytest.fixture(scope="module")
+def tiny_linearizer(tmp_path_factory):
+    d = tmp_path_factory.mktemp("lin")
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--run-dir", "r", cwd=d)
+    return d / "r"
+
+
+def test_cli_end_to_end_without_buffer(tiny_linearizer):
+    r = tiny_linearizer
+    for f in ("args.json", "checkpoint.pt", "linearizer.pt", "metrics.json", "traces.png"):
+        assert (r / f).stat().st_size > 0, f
+    args = json.loads((r / "args.json").read_text())
+    assert args["replay_buffer"] is False and args["goal_prior_beta"] == 1.0  # the Ant preset ([code])
+    m = json.loads((r / "metrics.json").read_text())
+    assert m["cells"] == 1024 and m["trajectories"] == 6 and 1 <= m["coverage"] <= 1024
+    assert 1 <= m["coverage_random"] <= 1024
+    opt = torch.load(r / "checkpoint.pt", weights_only=True)["optimizer"]
+    for name in ("q", "pi", "alpha"):  # every optimizer took 2 epochs x 4 steps
+        assert {int(s["step"]) for s in opt[name]["state"].values()} == {8}, name
+
+
+def test_cli_end_to_end_with_buffer_and_1d_location(tmp_path):
+    run("linearizer_sac.py", "--env", "HalfCheetah", *TINY_LIN, "--run-dir", "r", cwd=tmp_path)
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert m["cells"] == 32 and json.loads((tmp_path / "r" / "args.json").read_text())["replay_buffer"] is True
+    opt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["optimizer"]
+    assert {int(s["step"]) for s in opt["pi"]["state"].values()} == {8}
+
+
+def test_checkpoint_loads_without_linearizer_sac(tiny_linearizer, tmp_path):
+    code = f"""
+import sys, numpy as np, torch
+sys.path.insert(0, {str(REPO)!r})
+import pointenv
+policy, meta = pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt')!r}, "Ant")
+assert meta["env"] == "Ant" and meta["macro_step"] == 10 and meta["loc_dims"] == [0, 1]
+a = policy(torch.zeros(3, 29), torch.zeros(3, 29))
+assert a.shape == (3, 8) and bool((a.abs() <= 1).all())
+assert "linearizer_sac" not in sys.modules
+try:
+    pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt')!r}, "HalfCheetah")
+except ValueError as e:
+    assert "for 'Ant', not for 'HalfCheetah'" in str(e)
+else:
+    raise AssertionError("a foreign linearizer was accepted")
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert out.stdout.strip().endswith("ok"), out.stderr
+
+
+def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
+    batch = pointenv.LinearizedBatch("Ant", str(tiny_linearizer / "linearizer.pt"), seed=0, workers=2)
+    try:
+        assert batch.macro_step == 10 and batch.horizon == 20 and batch.action_space.shape == (29,)
+        obs = batch.reset(3)
+        for _ in range(batch.horizon):
+            obs2 = batch.step(np.zeros((3, 29), np.float32))
+        assert obs2.shape == (3, 29) and batch.trace.shape == (3, 10, 2) and batch.done.all()
+        np.testing.assert_allclose(batch.trace[:, -1], obs2[:, :2], rtol=1e-6)
+    finally:
+        batch.close()
+    with pytest.raises(ValueError, match="does not divide"):
+        pointenv.LinearizedBatch("Ant", None, seed=0, workers=1, macro_step=7)
+    with pytest.raises(ValueError, match="not a linearizer checkpoint"):
+        pointenv.load_linearizer(str(tiny_linearizer / "checkpoint.pt"))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--env", "Nope"], "unknown env 'Nope'"),
+    (["--env", "Ant", "--macro-step", "7"], "must divide Ant's horizon 200"),
+    (["--run-dir", "exists"], "exists"),
+])
+def test_bad_input(tmp_path, args, message):
+    (tmp_path / "exists").mkdir()
+    proc = run("linearizer_sac.py", *TINY_LIN, *args, cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_runs_when_copied_alone(tmp_path):
+    for f in ("linearizer_sac.py", "pointenv.py", "metrics.py"):
+        shutil.copy(REPO / f, tmp_path / f)
+    run("linearizer_sac.py", "--env", "Hopper", *TINY_LIN, cwd=tmp_path)
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert (run_dir / "linearizer.pt").exists() and (run_dir / "metrics.json").exists()
