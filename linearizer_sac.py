@@ -17,7 +17,7 @@ Evaluation (appendix H): the state coverage of 2000 trajectories whose goals var
 dims, on a 32 x 32 grid (32 bins in 1-d), beside that of uniformly random actions over the same horizon
 and ranges; the x-y traces of goals along 8 directions.
 
-Output: `linearizer.pt`, a TorchScript module (the deterministic policy tanh(mean) with its state
+Output: `linearizer.pt2`, a torch.export program (the deterministic policy tanh(mean) with its state
 normalization and the hidden dims inside) plus its metadata (env, l, hidden dims), which
 `pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` to resume training.
 
@@ -341,11 +341,14 @@ def plot_traces(paths, directions, result, path, title):
 
 
 def export_linearizer(actor: Actor, args: Args, path: str):
-    """The deterministic policy with its normalization inside, as TorchScript, with its metadata."""
+    """The deterministic policy with its normalization inside, as a torch.export program with its metadata."""
+    dim = int(actor.inputs.mean.numel())
     meta = {"env": args.env, "macro_step": args.macro_step, "loc_dims": list(pointenv.MUJOCO[args.env]["loc_dims"]),
-            "obs_dim": int(actor.inputs.mean.numel()), "act_dim": int(actor.scale.numel()), "reward": args.reward}
-    scripted = torch.jit.script(actor.eval())
-    atomic_save(scripted, path, save=lambda m, p: torch.jit.save(m, p, _extra_files={"meta.json": json.dumps(meta)}))
+            "obs_dim": dim, "act_dim": int(actor.scale.numel()), "reward": args.reward}
+    batch = torch.export.Dim("batch", min=1)
+    program = torch.export.export(actor.eval(), (torch.zeros(2, dim), torch.zeros(2, dim)),
+                                  dynamic_shapes=({0: batch}, {0: batch}))
+    atomic_save(program, path, save=lambda p, f: torch.export.save(p, f, extra_files={"meta.json": json.dumps(meta)}))
     actor.train()
 
 
@@ -413,7 +416,7 @@ def main(args: Args):
     r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
     writer = SummaryWriter(run_dir)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-    lin_path = os.path.join(run_dir, "linearizer.pt")
+    lin_path = os.path.join(run_dir, "linearizer.pt2")
     steps = args.trajectories * horizon
     t0, result = time.time(), None
     bar = tqdm(range(args.epochs), desc="linearizer", mininterval=1.0, disable=None)

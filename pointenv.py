@@ -11,8 +11,8 @@ that both give identical trajectories for the same actions.
 
 The MuJoCo part (appendix I.2, SPEC section 3): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah,
 Hopper and Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
-checkpoint written by linearizer_sac.py (a TorchScript module with its normalization inside, plus its
-metadata) without importing linearizer_sac.py.
+checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
+its metadata) without importing linearizer_sac.py.
 
 The module is kept small because it is copied along with any single script.
 """
@@ -150,13 +150,13 @@ def load_linearizer(path: str, env_name: str | None = None):
 
     extra = {"meta.json": ""}
     try:
-        policy = torch.jit.load(path, map_location="cpu", _extra_files=extra)
+        policy = torch.export.load(path, extra_files=extra).module()
         meta = json.loads(extra["meta.json"])
     except Exception as e:  # a missing, truncated or foreign file
         raise ValueError(f"{path} is not a linearizer checkpoint ({type(e).__name__})") from None
     if env_name is not None and meta.get("env") != env_name:
         raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
-    return policy.eval(), meta
+    return policy, meta
 
 
 def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int):

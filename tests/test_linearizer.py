@@ -54,7 +54,7 @@ def tiny_linearizer(tmp_path_factory):
 
 def test_cli_end_to_end_without_buffer(tiny_linearizer):
     r = tiny_linearizer
-    for f in ("args.json", "checkpoint.pt", "linearizer.pt", "metrics.json", "traces.png"):
+    for f in ("args.json", "checkpoint.pt", "linearizer.pt2", "metrics.json", "traces.png"):
         assert (r / f).stat().st_size > 0, f
     args = json.loads((r / "args.json").read_text())
     assert args["replay_buffer"] is False and args["goal_prior_beta"] == 1.0  # the Ant preset ([code])
@@ -79,13 +79,13 @@ def test_checkpoint_loads_without_linearizer_sac(tiny_linearizer, tmp_path):
 import sys, numpy as np, torch
 sys.path.insert(0, {str(REPO)!r})
 import pointenv
-policy, meta = pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt')!r}, "Ant")
+policy, meta = pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt2')!r}, "Ant")
 assert meta["env"] == "Ant" and meta["macro_step"] == 10 and meta["loc_dims"] == [0, 1]
 a = policy(torch.zeros(3, 29), torch.zeros(3, 29))
 assert a.shape == (3, 8) and bool((a.abs() <= 1).all())
 assert "linearizer_sac" not in sys.modules
 try:
-    pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt')!r}, "HalfCheetah")
+    pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt2')!r}, "HalfCheetah")
 except ValueError as e:
     assert "for 'Ant', not for 'HalfCheetah'" in str(e)
 else:
@@ -97,7 +97,7 @@ print("ok")
 
 
 def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
-    batch = pointenv.LinearizedBatch("Ant", str(tiny_linearizer / "linearizer.pt"), seed=0, workers=2)
+    batch = pointenv.LinearizedBatch("Ant", str(tiny_linearizer / "linearizer.pt2"), seed=0, workers=2)
     try:
         assert batch.macro_step == 10 and batch.horizon == 20 and batch.action_space.shape == (29,)
         obs = batch.reset(3)
@@ -129,4 +129,4 @@ def test_runs_when_copied_alone(tmp_path):
         shutil.copy(REPO / f, tmp_path / f)
     run("linearizer_sac.py", "--env", "Hopper", *TINY_LIN, cwd=tmp_path)
     (run_dir,) = (tmp_path / "runs").iterdir()
-    assert (run_dir / "linearizer.pt").exists() and (run_dir / "metrics.json").exists()
+    assert (run_dir / "linearizer.pt2").exists() and (run_dir / "metrics.json").exists()

@@ -1,0 +1,106 @@
+"""Environment steps per second on MuJoCo, and SAC gradient steps per second (the linearizer issue).
+
+    python benchmarks/mujoco_steps.py [--env Ant] [--steps 4000]
+
+(a) raw single-process env.step with random actions; (b) linearizer_sac.py's rollout collection (10 envs in
+lockstep, one batched policy forward per step); (c) pointenv.LinearizedBatch, the env IBOL steps on the
+linearizer (worker processes that each step a batch of envs per message); and SAC updates per second at the
+small (2 x 256) and the paper's (2 x 1024) sizes with minibatch 2048.
+"""
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import linearizer_sac as L  # noqa: E402
+import pointenv  # noqa: E402
+
+
+def make_actor(env_name, hidden):
+    env = pointenv.make_mujoco(env_name)
+    dim, act = env.observation_space.shape[0], env.action_space.shape[0]
+    inputs = L.Inputs(torch.zeros(dim), torch.ones(dim), pointenv.MUJOCO[env_name]["loc_dims"])
+    actor = L.Actor(inputs, dim, act, hidden, env.action_space.low, env.action_space.high)
+    return env, actor, inputs, dim, act
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--env", default="Ant")
+    p.add_argument("--steps", type=int, default=4000)
+    p.add_argument("--workers", type=int, default=2)
+    a = p.parse_args()
+    torch.set_num_threads(1)
+    horizon = pointenv.MUJOCO[a.env]["horizon"]
+
+    env, actor, inputs, dim, act = make_actor(a.env, 256)
+    env.reset(seed=0)
+    t = time.perf_counter()
+    for _ in range(a.steps):
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        if term or trunc:
+            env.reset()
+    raw = a.steps / (time.perf_counter() - t)
+    print(f"(a) raw env.step, random actions, 1 process:        {raw:8.0f} steps/s")
+
+    envs = [pointenv.make_mujoco(a.env) for _ in range(10)]
+    episodes = max(1, a.steps // (10 * horizon))
+    t = time.perf_counter()
+    for ep in range(episodes):
+        L.collect(envs, actor, torch.zeros(10, dim), range(ep * 10, ep * 10 + 10), horizon)
+    coll = episodes * 10 * horizon / (time.perf_counter() - t)
+    print(f"(b) linearizer rollout collection (10 envs, 2 x 256): {coll:8.0f} steps/s  ({coll / raw:.0%} of (a))")
+
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "lin.pt2")
+        args = L.resolve_args(L.Args(env=a.env))
+        L.export_linearizer(actor, args, path)
+        batch = pointenv.LinearizedBatch(a.env, path, seed=0, workers=a.workers)
+        n = 64
+        batch.reset(n)
+        batch.step(np.zeros((n, dim), np.float32))  # warm-up
+        t = time.perf_counter()
+        macro = max(1, a.steps // (n * batch.macro_step))
+        for _ in range(macro):
+            batch.step(np.random.uniform(-1, 1, (n, dim)).astype(np.float32))
+        lin = macro * n * batch.macro_step / (time.perf_counter() - t)
+        batch.close()
+    print(f"(c) linearized env for IBOL ({a.workers} workers, {n} envs): {lin:8.0f} steps/s  ({lin / raw:.2f}x (a))")
+
+    for hidden in (256, 1024):
+        _, actor, inputs, dim, act = make_actor(a.env, hidden)
+        q1, q2 = L.QNet(inputs, dim, act, hidden), L.QNet(inputs, dim, act, hidden)
+        q1t, q2t = L.QNet(inputs, dim, act, hidden), L.QNet(inputs, dim, act, hidden)
+        log_alpha = torch.tensor(-2.3, requires_grad=True)
+        qo = torch.optim.Adam([*q1.parameters(), *q2.parameters()], 3e-4)
+        po = torch.optim.Adam(actor.net.parameters(), 3e-4)
+        b = 2048
+        batch = [torch.randn(b, dim), torch.rand(b, dim) * 2 - 1, torch.rand(b, act) * 2 - 1, torch.randn(b),
+                 torch.randn(b, dim), torch.zeros(b)]
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            k, t = 0, time.perf_counter()
+            while time.perf_counter() - t < 3.0:
+                alpha = log_alpha.exp().detach()
+                ql = L.critic_loss(args, batch, actor, q1, q2, q1t, q2t, alpha)
+                qo.zero_grad()
+                ql.backward()
+                qo.step()
+                pl, _ = L.actor_loss(batch, actor, q1, q2, alpha)
+                po.zero_grad()
+                pl.backward()
+                po.step()
+                k += 1
+            print(f"SAC gradient steps/s, 2 x {hidden:4d}, minibatch {b}, {threads} thread(s): "
+                  f"{k / (time.perf_counter() - t):6.1f}")
+        torch.set_num_threads(1)
+
+
+if __name__ == "__main__":
+    main()
