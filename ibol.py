@@ -157,7 +157,7 @@ def resolve_args(args: Args) -> Args:
 
 def atomic_save(obj, path: str):
     """torch.save to a temporary file, then rename: a crash never leaves a half-written checkpoint."""
-    tmp = f"{path}.tmp{os.getpid()}"
+    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")  # same extension
     torch.save(obj, tmp)
     os.replace(tmp, path)
 

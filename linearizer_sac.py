@@ -151,7 +151,7 @@ def resolve_args(args: Args) -> Args:
 
 
 def atomic_save(obj, path: str, save=torch.save):
-    tmp = f"{path}.tmp{os.getpid()}"
+    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")  # same extension
     save(obj, tmp)
     os.replace(tmp, path)
 
