@@ -27,8 +27,13 @@ Where the appendix is silent and this file departs from the authors' code (each 
 the marginal log pi_s(g|s) is estimated once per epoch under the sampling policy instead of before each
 of the 4 gradient steps (--recompute-marginal restores that, at 1.7x the cost); the encoder reads s_0..s_T
 (--no-encode-final-state drops s_T as the code does); PointEnv states are normalized by statistics of
-random rollouts (appendix I.4; --no-obs-norm).
-Not here yet: the MuJoCo envs and the linearizer (appendix H, I.2-I.4), downstream tasks (I.5).
+random rollouts (appendix I.4; --obs-norm none turns it off).
+
+On MuJoCo, IBOL acts on a linearizer trained by linearizer_sac.py (appendix H): the action g in [-1, 1]^D
+is a goal held for l = 10 steps of it, states are normalized by an EMA (appendix I.4), and the paper's
+sizes (width 512, 64 trajectories, 1e4 epochs) come with --paper:
+    python ibol.py --env Ant --linearizer runs/Ant__linearizer__1__.../linearizer.pt2 [--paper]
+Not here: downstream tasks (appendix I.5).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ import random
 import sys
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -58,7 +63,13 @@ import pointenv
 @dataclass
 class Args:
     env: str = "PointEnv"
-    """environment name (pointenv.ENV_NAMES)"""
+    """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""
+    linearizer: Optional[str] = None
+    """linearizer.pt2 of a linearizer_sac.py run: IBOL acts with goals held for l steps of it (appendix H)"""
+    workers: int = 2
+    """processes stepping the linearized MuJoCo envs"""
+    paper: bool = False
+    """the paper's sizes for the env (appendix I.3-I.4, J): epochs, width and trajectories per epoch"""
     exp_name: str = "ibol"
     """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
     seed: int = 1
@@ -100,12 +111,17 @@ class Args:
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
     """scale of the initial weights of the encoder mean's last layer ([code] te_w_scale)"""
-    obs_norm: bool = True
-    """normalize each state dim by the mean/std of 10000 random-action trajectories (appendix I.4)"""
+    obs_norm: Optional[Literal["random", "ema", "none"]] = None
+    """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (the
+    PointEnv default), ema = exponential moving average while training (the default on the linearizer)"""
+    ema_rate: float = 0.001
+    """per-observation rate of the ema normalizer ([code] 0.001)"""
     encode_final_state: bool = True
     """feed s_T to the encoder (appendix B: s_0:T); False feeds s_0..s_{T-1} as the authors' code does"""
     eval_every: int = 1000
     """epochs between evaluations (metrics.json, traces.png); the last epoch always evaluates"""
+    eval_trajectories: int = 2000
+    """trajectories with z ~ r(z) for the metrics (appendix I.6: 2000)"""
     eval_sample: bool = False
     """evaluate with actions sampled from pi_z instead of its mode"""
     checkpoint_every: int = 500
@@ -116,11 +132,17 @@ class Args:
     """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
 
 
-# Env presets: the appendix's settings per env; the MuJoCo presets arrive with the linearizer.
+# Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes.
+_MUJOCO_SMALL = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
 PRESETS = {
-    "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45),
+    "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random"),
+    **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
-EVAL_N = 2000  # appendix I.6: 2000 trajectories with z ~ r(z)
+PAPER = {
+    "PointEnv": dict(epochs=5000),
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64) for name in ("Ant", "HalfCheetah")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32) for name in ("Hopper", "Humanoid")},
+}
 EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 
@@ -135,21 +157,20 @@ def fail(msg: str):
 
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
-    if args.env not in pointenv.ENV_NAMES:
-        fail(f"unknown env {args.env!r}; known: {', '.join(pointenv.ENV_NAMES)}")
     if args.env not in PRESETS:
-        fail(f"IBOL on {args.env} runs on a linearizer, which this ibol.py does not support yet; "
-             f"supported: {', '.join(PRESETS)}")
-    for k, v in PRESETS[args.env].items():
+        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
     for k in ("beta", "lam", "alpha_s"):
         if not getattr(args, k) >= 0:
             fail(f"--{k.replace('_', '-')} must be >= 0, got {getattr(args, k)}")
     for k in ("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z", "num_u_samples",
-              "num_z_samples", "threads", "eval_every", "checkpoint_every"):
+              "num_z_samples", "threads", "eval_every", "checkpoint_every", "workers", "eval_trajectories"):
         if getattr(args, k) < 1:
             fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    if args.obs_norm == "random" and args.env != "PointEnv":
+        fail("--obs-norm random is for PointEnv; on the linearized MuJoCo envs use ema (appendix I.4) or none")
     if not (args.lr > 0 and args.encoder_init_std > 0):
         fail("--lr and --encoder-init-std must be > 0")
     return args
@@ -213,6 +234,16 @@ class ObsNormalizer(nn.Module):
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
         return (s - self.mean) / self.std
+
+    @torch.no_grad()
+    def update(self, states: torch.Tensor, rate: float):
+        """EMA of mean and variance ([code] NormalizedEnvEx: rate per observation), states (..., obs)."""
+        x = states.reshape(-1, states.shape[-1])
+        w = 1 - (1 - rate) ** len(x)  # n per-observation updates, applied as one batch update
+        delta = x.mean(0) - self.mean
+        var = (1 - w) * self.std.pow(2) + w * x.var(0, unbiased=False) + w * (1 - w) * delta.pow(2)
+        self.mean += w * delta
+        self.std.copy_(var.sqrt().clamp_min(1e-6))
 
 
 def beta_log_x(x: torch.Tensor) -> torch.Tensor:
@@ -295,7 +326,7 @@ class TrajectoryEncoder(nn.Module):
 def make_nets(args: Args, env) -> dict:
     """pi_s, pi_z, the encoder and the state normalizer, sized from the env's spaces."""
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm
+    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm == "random"
              else (torch.zeros(obs_dim), torch.ones(obs_dim)))
     return {
         "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden) if args.no_u
@@ -397,7 +428,8 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
     it enters pi_s's return only, detached, so the REINFORCE estimator wants it at the sampling policy.
     """
     n, horizon, norm = args.num_trajectories, env.horizon, nets["obs_norm"]
-    s = norm(torch.from_numpy(env.reset(n)))  # networks see normalized states
+    raw = [torch.from_numpy(env.reset(n))]
+    s = norm(raw[0])  # networks see normalized states
     states, xs = [s], []
     u = None if args.no_u else torch.randn(n, args.dim_z)  # one u per trajectory
     lstm_state = None
@@ -408,9 +440,12 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
         else:
             ab = nets["pi_s"](s, u)
         x = torch.distributions.Beta(*split_ab(ab), validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
-        s = norm(torch.from_numpy(env.step(to_action(x, low, high))))
+        raw.append(torch.from_numpy(env.step(to_action(x, low, high))))
+        s = norm(raw[-1])
         states.append(s)
         xs.append(x)
+    if args.obs_norm == "ema":  # appendix I.4: the statistics follow the data the policy visits
+        norm.update(torch.stack(raw), args.ema_rate)
     states = torch.stack(states, 1)  # (N, T + 1, obs), normalized
     batch = {"obs": states[:, :-1], "log_x": beta_log_x(torch.stack(xs, 1)),
              "enc_in": states if args.encode_final_state else states[:, :-1]}
@@ -423,44 +458,54 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
 
 
 @torch.no_grad()
-def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool,
-                   rng: np.random.Generator) -> np.ndarray:
-    """Roll out pi_z(g | s, z) for each row of z (M, d) -> raw states (M, T + 1, obs)."""
-    s = torch.from_numpy(env.reset(len(z), rng))
-    states = [s]
-    for _ in range(env.horizon):
-        a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), z))
-        if sample:
-            x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
-        else:
-            x = (a - 1) / (a + b - 2)  # the mode of Beta(a, b), a, b > 1
-        s = torch.from_numpy(env.step(to_action(x, low, high)))
-        states.append(s)
-    return torch.stack(states, 1).numpy()
+def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rng: np.random.Generator,
+                   chunk: int) -> np.ndarray:
+    """Roll out pi_z(g | s, z) for each row of z (M, d) -> the location path (M, 1 + T * l, loc) of every
+    inner step (l = 1 on PointEnv), `chunk` skills at a time."""
+    paths = []
+    for i in range(0, len(z), chunk):
+        zc = z[i:i + chunk]
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
+        path = [s[:, None, list(env.loc_dims)].numpy()]
+        for _ in range(env.horizon):
+            a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
+            if sample:
+                x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
+            else:
+                x = (a - 1) / (a + b - 2)  # the mode of Beta(a, b), a, b > 1
+            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            path.append(env.trace)  # (chunk, l, loc)
+        paths.append(np.concatenate(path, 1))
+    return np.concatenate(paths)
 
 
 def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -> dict:
     """Appendix I.6 metrics on 2000 z ~ r(z), the low-bias figure on 20000, and the traces figure."""
+    fixed = env.loc_range is not None  # PointEnv: the reachable square; MuJoCo: no fixed range known
+    # PointEnv resets from its own generator; the linearized envs are seeded by their batch (no rng arg)
+    rng, chunk = (np.random.default_rng(args.seed + 10_000), 100_000) if fixed else (None, 256)
     with torch.random.fork_rng():  # evaluation never perturbs the training random stream
         torch.manual_seed(args.seed + 10_000)
-        rng = np.random.default_rng(args.seed + 10_000)
-        loc = list(env.loc_dims)
         out = {}
-        for key, n in (("", EVAL_N), ("_low", EVAL_N_LOW_BIAS)):
+        for key, n in (("", args.eval_trajectories), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
             z = torch.randn(n, args.dim_z)
-            final = rollout_skills(nets, env, z, low, high, args.eval_sample, rng)[:, -1, loc]
-            out["z" + key], out["s" + key] = z.numpy(), final
-        out["s_low_range"] = np.array(env.loc_range, dtype=np.float64)
+            if n:
+                out["z" + key] = z.numpy()
+                out["s" + key] = rollout_skills(nets, env, z, low, high, args.eval_sample, rng, chunk)[:, -1]
+        if not fixed:  # on MuJoCo the low-bias figure uses the same 2000 samples over their min-max range
+            out["z_low"], out["s_low"] = out["z"], out["s"]
+        out["s_low_range"] = np.array(env.loc_range if fixed else metrics.minmax_range(out["s"]), dtype=np.float64)
         z_fixed = fixed_eval_skills()
-        traces = rollout_skills(nets, env, torch.from_numpy(z_fixed), low, high, args.eval_sample, rng)
+        traces = rollout_skills(nets, env, torch.from_numpy(z_fixed), low, high, args.eval_sample, rng, chunk)
     np.savez(os.path.join(run_dir, "eval_samples.npz"), **out)
 
     result = metrics.evaluate_run(out, seed=args.seed)
     result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
-                  coverage=metrics.coverage(out["s"], env.loc_range), coverage_bins=32)
+                  low_bias_ranges="fixed" if fixed else "min-max of S_T",
+                  coverage=metrics.coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
     with open(os.path.join(run_dir, "metrics.json"), "w") as f:
         json.dump(result, f, indent=1)
-    plot_traces(traces[:, :, loc], z_fixed, out["s"], out["z"], env.loc_range, result,
+    plot_traces(traces, z_fixed, out["s"], out["z"], env.loc_range, result,
                 os.path.join(run_dir, "traces.png"), f"{os.path.basename(run_dir)}  epoch {epoch}")
     return result
 
@@ -472,19 +517,28 @@ def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, titl
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
+    two_d = traces.shape[-1] == 2  # 1-d locations (HalfCheetah, Hopper): x against the step
     for tr, c in zip(traces, skill_colors(z_fixed)):
-        axes[0].plot(tr[:, 0], tr[:, 1], color=c, lw=1.2)
-        axes[0].plot(tr[-1, 0], tr[-1, 1], "o", color=c, ms=3)
-    axes[0].set_title("x-y traces of 49 fixed skills z (colour: angle and radius of z)", fontsize=9)
-    axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+        axes[0].plot(xs, ys, color=c, lw=1.2)
+        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
+    axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
+                      fontsize=9)
+    if two_d:
+        axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+    else:
+        axes[1].scatter(z_finals[:, 0], finals[:, 0], c=skill_colors(z_finals), s=3)
+        axes[1].set(xlabel="z_1", ylabel="x_T")
     p, lb = result["paper"], result["low_bias"]
     axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
                       f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
                       fontsize=9)
     for ax in axes:
-        ax.set_xlim(*loc_range[0])
-        ax.set_ylim(*loc_range[1])
-        ax.set_aspect("equal")
+        if loc_range is not None:  # PointEnv: the reachable square, the same for every run
+            ax.set_xlim(*loc_range[0])
+            ax.set_ylim(*loc_range[1])
+        if two_d:
+            ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
@@ -503,9 +557,14 @@ def main(args: Args):
             fail(f"{args_path} holds args this ibol.py does not know: {e}")
         args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
+    try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
+        env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
+    except ValueError as e:  # unknown env, missing or foreign linearizer, bad macro step
+        fail(str(e))
     if ckpt is None:
         run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
         if os.path.exists(run_dir):
+            env.close()
             fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
         os.makedirs(run_dir)
         with open(os.path.join(run_dir, "args.json"), "w") as f:
@@ -516,7 +575,6 @@ def main(args: Args):
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
-    env = pointenv.make_batch_env(args.env, args.seed)
     env.action_space.seed(args.seed)
     low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
     log_scale = -float(torch.log(high - low).sum())
@@ -552,7 +610,7 @@ def main(args: Args):
                      "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}},
                     os.path.join(run_dir, "checkpoint.pt"))
 
-    steps_per_epoch = args.num_trajectories * env.horizon
+    steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
     bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="ibol", mininterval=1.0,
                disable=None)
     t0, result = time.time(), None
@@ -582,6 +640,7 @@ def main(args: Args):
             writer.add_scalar("metrics/I_Z_S_low_bias", result["low_bias"]["mi"], done)
     writer.close()
     bar.close()
+    env.close()
     if result is not None:
         p, lb = result["paper"], result["low_bias"]
         print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "

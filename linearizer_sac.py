@@ -260,7 +260,7 @@ def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
     (n, T, A) in [-1, 1], alive mask (n, T) (0 after a termination)."""
     n = len(envs)
     obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]).astype(np.float32)
-    states, actions, alive = [obs], [], []
+    states, actions, alive = [obs.copy()], [], []  # obs is updated in place below
     live = np.ones(n, bool)
     for _ in range(horizon):
         with torch.no_grad():

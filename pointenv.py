@@ -96,10 +96,13 @@ class PointBatch:
     """n PointEnv agents stepped as one (n, 2) array, with the same dynamics as `PointEnv`.
 
     The spaces are those of a single env; `loc_range` is the fixed range of the location S_T^loc used by the
-    low-bias metric (the reachable square), one (low, high) pair per location dim.
+    low-bias metric (the reachable square), one (low, high) pair per location dim. After `step`, `trace`
+    (n, 1, 2) is the location reached (the same interface as `LinearizedBatch`, whose macro steps have
+    several inner steps).
     """
 
     name = "PointEnv"
+    macro_step = 1
 
     def __init__(self, seed: int, episode_length: int = EPISODE_LENGTH):
         single = PointEnv(episode_length)
@@ -120,13 +123,27 @@ class PointBatch:
     def step(self, action: np.ndarray) -> np.ndarray:
         """Apply actions (n, 2) -> next states (n, 2)."""
         self.state = point_step(self.state, action, self.bound)
+        self.trace, self.done = self.state[:, None].copy(), np.zeros(len(self.state), bool)
         return self.state.copy()
 
+    def close(self):
+        pass
 
-def make_batch_env(name: str, seed: int, **kwargs) -> PointBatch:
-    """The batched env a training script rolls out in; raises ValueError for an unknown name."""
+
+def make_batch_env(name: str, seed: int, linearizer: str | None = None, workers: int = 2):
+    """The batched env a training script rolls out in: PointEnv, or a MuJoCo env on a linearizer.
+
+    Raises ValueError for an unknown name, a MuJoCo env without a linearizer (or with one made for another
+    env), and a linearizer on PointEnv.
+    """
     if name == "PointEnv":
-        return PointBatch(seed, **kwargs)
+        if linearizer:
+            raise ValueError("PointEnv is already linearized (appendix J): drop --linearizer")
+        return PointBatch(seed)
+    if name in MUJOCO:
+        if not linearizer:
+            raise ValueError(f"{name} runs on a linearizer: pass --linearizer PATH (linearizer_sac.py's linearizer.pt2)")
+        return LinearizedBatch(name, linearizer, seed, workers)
     raise ValueError(f"unknown env {name!r}; known: {', '.join(ENV_NAMES)}")
 
 
@@ -222,6 +239,7 @@ class LinearizedBatch:
         self.observation_space = env.observation_space
         self.action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
         self.loc_dims = MUJOCO[name]["loc_dims"]
+        self.loc_range = None  # no fixed range on MuJoCo: the metrics fall back to min-max
         env.close()
         self.np_random, _ = seeding.np_random(seed)
         ctx = mp.get_context("spawn")  # no fork: torch's thread pools do not survive it

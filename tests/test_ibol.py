@@ -141,7 +141,9 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--env", "Nope"], "unknown env 'Nope'"),
-    (["--env", "Ant"], "does not support yet"),
+    (["--env", "Ant"], "Ant runs on a linearizer: pass --linearizer PATH"),
+    (["--env", "Ant", "--obs-norm", "random"], "--obs-norm random is for PointEnv"),
+    (["--linearizer", "x.pt2"], "PointEnv is already linearized"),
     (["--beta", "-1"], "--beta must be >= 0"),
     (["--lam", "-0.5"], "--lam must be >= 0"),
     (["--run-dir", "exists"], "exists"),

@@ -130,3 +130,38 @@ def test_runs_when_copied_alone(tmp_path):
     run("linearizer_sac.py", "--env", "Hopper", *TINY_LIN, cwd=tmp_path)
     (run_dir,) = (tmp_path / "runs").iterdir()
     assert (run_dir / "linearizer.pt2").exists() and (run_dir / "metrics.json").exists()
+
+
+def test_collect_keeps_the_initial_state_and_moves():
+    """The rollout's first state is the reset observation (not overwritten by the in-place stepping)."""
+    import linearizer_sac as L
+
+    envs = [pointenv.make_mujoco("Ant") for _ in range(2)]
+    inputs = L.Inputs(torch.zeros(29), torch.ones(29), (0, 1))
+    actor = L.Actor(inputs, 29, 8, 16, envs[0].action_space.low, envs[0].action_space.high)
+    torch.manual_seed(0)
+    states, actions, alive = L.collect(envs, actor, torch.zeros(2, 29), [3, 4], horizon=20)
+    reset = np.stack([pointenv.make_mujoco("Ant").reset(seed=s)[0] for s in (3, 4)])
+    np.testing.assert_allclose(states[:, 0].numpy(), reset, rtol=1e-6)
+    assert states.shape == (2, 21, 29) and actions.shape == (2, 20, 8) and bool(alive.all())
+    assert float((states[:, -1] - states[:, 0]).abs().max()) > 1e-3
+
+
+def test_ibol_on_the_tiny_linearizer(tiny_linearizer, tmp_path):
+    lin = str(tiny_linearizer / "linearizer.pt2")
+    run("ibol.py", "--env", "Ant", "--linearizer", lin, "--epochs", "2", "--num-trajectories", "4",
+        "--num-u-samples", "8", "--num-z-samples", "2", "--eval-trajectories", "8", "--threads", "1",
+        "--run-dir", "r", cwd=tmp_path)
+    r = tmp_path / "r"
+    m = json.loads((r / "metrics.json").read_text())
+    assert m["env"] == "Ant" and m["paper"]["n"] == 8 and m["low_bias_ranges"] == "min-max of S_T"
+    ckpt = torch.load(r / "checkpoint.pt", weights_only=True)
+    steps = [int(s["step"]) for s in ckpt["optimizer"]["state"].values()]
+    assert len(steps) == sum(len(ckpt["model"][k]) for k in ("pi_s", "pi_z", "encoder")) and set(steps) == {8}
+    assert ckpt["args"]["hidden"] == 64 and ckpt["args"]["obs_norm"] == "ema"  # the small MuJoCo preset
+    assert float(ckpt["model"]["obs_norm"]["std"].min()) != 1.0  # the EMA moved and is in the checkpoint
+    with np.load(r / "eval_samples.npz") as f:
+        assert f["s"].shape == (8, 2)
+    proc = run("ibol.py", "--env", "HalfCheetah", "--linearizer", lin, "--epochs", "2", cwd=tmp_path, check=False)
+    assert proc.returncode != 0 and "is a linearizer for 'Ant', not for 'HalfCheetah'" in proc.stderr
+    assert "Traceback" not in proc.stderr
