@@ -86,6 +86,17 @@ def test_losses_on_a_batch_have_the_paper_signs():
     assert info["losses/encoder_skill"] == pytest.approx(-info["losses/log_pi_z"], rel=1e-5)
 
 
+def test_ema_normalizer():
+    x = torch.randn(500, 3) * torch.tensor([1.0, 2.0, 0.5]) + torch.tensor([3.0, -1.0, 0.0])
+    norm = ibol.ObsNormalizer(torch.zeros(3), torch.ones(3))
+    norm.update(x, rate=0.0)  # no update
+    assert norm.mean.tolist() == [0.0, 0.0, 0.0] and norm.std.tolist() == [1.0, 1.0, 1.0]
+    norm.update(x, rate=1.0)  # full weight on the batch: its own statistics
+    torch.testing.assert_close(norm.mean, x.mean(0))
+    torch.testing.assert_close(norm.std, x.std(0, unbiased=False))
+    torch.testing.assert_close(norm(x).mean(0), torch.zeros(3), atol=1e-5, rtol=0)
+
+
 # ---------------------------------------------------------------------------------------------------
 # the CLI end to end
 def adam_steps(ckpt_path):
