@@ -21,7 +21,7 @@ Output: `linearizer.pt2`, a torch.export program (the deterministic policy tanh(
 normalization and the hidden dims inside) plus its metadata (env, l, hidden dims), which
 `pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` to resume training.
 
-Small default (2 x 256, 600 epochs):                  python linearizer_sac.py --env Ant
+Small default (2 x 256, 900 epochs, 64 SAC steps of 256 per epoch): python linearizer_sac.py --env Ant
 Paper settings (2 x 1024, 1e5 epochs; days on a CPU): python linearizer_sac.py --env Ant --paper
 (Not yet measured: whether the small default's schedule, 4 SAC steps per 2000 env steps as in the paper,
 learns to follow goals within half an hour on two cores; see the open linearizer issue.)
@@ -65,20 +65,21 @@ class Args:
     paper: bool = False
     """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid)"""
     epochs: Optional[int] = None
-    """training epochs (default: 600 small, the paper's count with --paper)"""
+    """training epochs (default: 900 small, the paper's count with --paper)"""
     hidden: Optional[int] = None
     """width of the 2-layer policy and Q networks (default: 256 small, 1024 with --paper)"""
     trajectories: Optional[int] = None
     """trajectories per epoch (appendix I.4: 10, 5 for Humanoid)"""
-    grad_steps: int = 4
-    """SAC gradient steps per epoch (appendix I.4: 4)"""
+    grad_steps: Optional[int] = None
+    """SAC gradient steps per epoch (appendix I.4: 4, with --paper; small default 64)"""
     replay_buffer: Optional[bool] = None
-    """use a replay buffer of --buffer-size with minibatches of --batch-size ([code] all but Ant);
-    without one, 4 full-batch steps on fresh data with EMA-normalized rewards ([code] Ant)"""
+    """--replay-buffer True/False: a buffer of --buffer-size with minibatches of --batch-size (small
+    default; with --paper [code] all but Ant); without one, full-batch steps on fresh data with
+    EMA-normalized rewards ([code] Ant)"""
     buffer_size: int = 1_000_000
     """replay buffer capacity in transitions (appendix I.4: 1e6)"""
-    batch_size: int = 2048
-    """minibatch size with the replay buffer (appendix I.4: 2048)"""
+    batch_size: Optional[int] = None
+    """minibatch size with the replay buffer (appendix I.4: 2048, with --paper; small default 256)"""
     lr: float = 3e-4
     """Adam learning rate of policy, Q functions and alpha (appendix I.4: 3e-4)"""
     gamma: float = 0.99
@@ -120,7 +121,9 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
     "Humanoid": dict(goal_prior_beta=1.0, replay_buffer=True, trajectories=5, alive_bonus=0.03, paper_epochs=300_000),
 }
 POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
-SMALL = dict(epochs=600, hidden=256)
+# Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
+# the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
+SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True)
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -134,7 +137,7 @@ def resolve_args(args: Args) -> Args:
     if args.env not in ENV_PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
     preset = ENV_PRESETS[args.env]
-    sizes = dict(epochs=preset["paper_epochs"], hidden=1024) if args.paper else SMALL
+    sizes = dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048) if args.paper else SMALL
     for k, v in {**preset, **sizes}.items():
         if hasattr(args, k) and getattr(args, k) is None:
             setattr(args, k, v)

@@ -12,7 +12,7 @@ import pointenv
 from conftest import REPO, run
 
 TINY_LIN = ["--epochs", "2", "--trajectories", "2", "--hidden", "32", "--eval-trajectories", "6",
-            "--norm-trajectories", "2", "--batch-size", "64"]
+            "--norm-trajectories", "2", "--batch-size", "64", "--grad-steps", "4"]
 
 
 @pytest.mark.parametrize("name, obs_dim, loc", [("Ant", 29, (0, 1)), ("HalfCheetah", 18, (0,)),
@@ -48,7 +48,7 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
 @pytest.fixture(scope="module")
 def tiny_linearizer(tmp_path_factory):
     d = tmp_path_factory.mktemp("lin")
-    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--run-dir", "r", cwd=d)
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--run-dir", "r", cwd=d)
     return d / "r"
 
 
@@ -57,13 +57,24 @@ def test_cli_end_to_end_without_buffer(tiny_linearizer):
     for f in ("args.json", "checkpoint.pt", "linearizer.pt2", "metrics.json", "traces.png"):
         assert (r / f).stat().st_size > 0, f
     args = json.loads((r / "args.json").read_text())
-    assert args["replay_buffer"] is False and args["goal_prior_beta"] == 1.0  # the Ant preset ([code])
+    assert args["replay_buffer"] is False and args["goal_prior_beta"] == 1.0  # Ant's goal prior ([code])
     m = json.loads((r / "metrics.json").read_text())
     assert m["cells"] == 1024 and m["trajectories"] == 6 and 1 <= m["coverage"] <= 1024
     assert 1 <= m["coverage_random"] <= 1024
     opt = torch.load(r / "checkpoint.pt", weights_only=True)["optimizer"]
     for name in ("q", "pi", "alpha"):  # every optimizer took 2 epochs x 4 steps
         assert {int(s["step"]) for s in opt[name]["state"].values()} == {8}, name
+
+
+def test_presets():
+    import linearizer_sac as L
+
+    small, paper = L.resolve_args(L.Args(env="Ant")), L.resolve_args(L.Args(env="Ant", paper=True))
+    assert (small.hidden, small.grad_steps, small.batch_size, small.replay_buffer) == (256, 64, 256, True)
+    assert (paper.hidden, paper.epochs, paper.grad_steps, paper.batch_size) == (1024, 100_000, 4, 2048)
+    assert paper.replay_buffer is False and L.resolve_args(L.Args(env="Hopper", paper=True)).replay_buffer
+    hum = L.resolve_args(L.Args(env="Humanoid", paper=True))
+    assert (hum.epochs, hum.trajectories, hum.alive_bonus, hum.goal_prior_beta) == (300_000, 5, 0.03, 1.0)
 
 
 def test_cli_end_to_end_with_buffer_and_1d_location(tmp_path):
