@@ -38,7 +38,6 @@ Not here: downstream tasks (appendix I.5).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os

@@ -189,6 +189,8 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
         if cmd == "reset":  # data: one seed per env
             while len(envs) < len(data):
                 envs.append(make_mujoco(name))
+            for e, s in zip(envs, data):
+                e.action_space.seed(int(s))  # the random-action baseline is seeded too
             obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
             done = np.zeros(len(data), bool)
             conn.send(obs)

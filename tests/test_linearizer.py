@@ -112,6 +112,7 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
     try:
         assert batch.macro_step == 10 and batch.horizon == 20 and batch.action_space.shape == (29,)
         obs = batch.reset(3)
+        assert obs.shape == (3, 29) and np.abs(obs[:, :2]).max() < 0.2  # reset near the origin
         for _ in range(batch.horizon):
             obs2 = batch.step(np.zeros((3, 29), np.float32))
         assert obs2.shape == (3, 29) and batch.trace.shape == (3, 10, 2) and batch.done.all()
