@@ -97,8 +97,12 @@ class Args:
     """l, the macro step of the reward (appendix H: 10; figure 6 compares 1, 10, 100)"""
     alive_bonus: Optional[float] = None
     """reward added per step (appendix I.2: 0.03 for Humanoid, 0 otherwise)"""
+    reward_norm: Optional[bool] = None
+    """--reward-norm True/False: rewards as (r - mean) / std with an EMA of the batch statistics ([code]
+    without a buffer; with a buffer the sampled minibatches are scaled by the same statistics). Default:
+    on in the small preset; with --paper only without a buffer, as in the code"""
     reward_ema: float = 0.99
-    """keep rate of the EMA of the reward mean/std without a replay buffer ([code] 0.99)"""
+    """keep rate of the EMA of the reward mean/std ([code] 0.99)"""
     norm_trajectories: int = 200
     """random-action trajectories of length 50 for the state statistics (appendix I.4: 10000)"""
     eval_trajectories: int = 2000
@@ -122,7 +126,7 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
 POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
-SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True)
+SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True)
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -140,6 +144,8 @@ def resolve_args(args: Args) -> Args:
     for k, v in {**preset, **sizes}.items():
         if hasattr(args, k) and getattr(args, k) is None:
             setattr(args, k, v)
+    if args.reward_norm is None:  # --paper: [code] normalizes only without a replay buffer
+        args.reward_norm = not args.replay_buffer
     horizon = pointenv.MUJOCO[args.env]["horizon"]
     if args.macro_step < 1 or horizon % args.macro_step:
         fail(f"--macro-step {args.macro_step} must divide {args.env}'s horizon {horizon}")
@@ -445,17 +451,20 @@ def main(args: Args):
             for k, v in zip(buffer, flat):
                 buffer[k][idx] = v
             buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
-        else:  # [code] EMA of the batch reward mean/variance, updated before use, then (r - mean) / std
+        if args.reward_norm:  # [code] EMA of the batch reward mean/variance, updated before use
             bm, bv = flat[3].mean().item(), flat[3].var().item()
             r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
             r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
+        if args.reward_norm and buffer is None:
             flat[3] = (flat[3] - r_mean) / math.sqrt(r_var + 1e-8)
         for _ in range(args.grad_steps):
             if buffer is not None:
                 j = torch.randint(0, buf_n, (args.batch_size,))
                 batch = [buffer[k][j] for k in buffer]
+                if args.reward_norm:  # the buffer keeps raw rewards; scale them by the current statistics
+                    batch[3] = (batch[3] - r_mean) / math.sqrt(r_var + 1e-8)
             else:
-                batch = flat
+                batch = list(flat)
             batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
             alpha = log_alpha.exp().detach()
             q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha

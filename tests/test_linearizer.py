@@ -73,6 +73,8 @@ def test_presets():
     assert (small.hidden, small.grad_steps, small.batch_size, small.replay_buffer) == (256, 64, 256, True)
     assert (paper.hidden, paper.epochs, paper.grad_steps, paper.batch_size) == (1024, 100_000, 4, 2048)
     assert paper.replay_buffer is False and L.resolve_args(L.Args(env="Hopper", paper=True)).replay_buffer
+    assert small.reward_norm and paper.reward_norm  # Ant --paper: no buffer, so normalized ([code])
+    assert not L.resolve_args(L.Args(env="Hopper", paper=True)).reward_norm
     hum = L.resolve_args(L.Args(env="Humanoid", paper=True))
     assert (hum.epochs, hum.trajectories, hum.alive_bonus, hum.goal_prior_beta) == (300_000, 5, 0.03, 1.0)
 
