@@ -23,8 +23,9 @@ normalization and the hidden dims inside) plus its metadata (env, l, hidden dims
 
 Small default (2 x 256, 900 epochs, 64 SAC steps of 256 per epoch): python linearizer_sac.py --env Ant
 Paper settings (2 x 1024, 1e5 epochs; days on a CPU): python linearizer_sac.py --env Ant --paper
-(Not yet measured: whether the small default's schedule, 4 SAC steps per 2000 env steps as in the paper,
-learns to follow goals within half an hour on two cores; see the open linearizer issue.)
+(Measured on Ant: about 31 minutes on two cores, coverage 386/1024 against 504 for random actions. It
+does not follow goals well yet; the README's MuJoCo section lists the runs. The paper's schedule of 4 SAC
+steps per 2000 env steps needs its 1e5 epochs.)
 Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
 Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
