@@ -291,7 +291,9 @@ def evaluate(args: Args, lin_path: str, run_dir: str, epoch: int) -> dict:
     loc = pointenv.MUJOCO[args.env]["loc_dims"]
     rng = np.random.default_rng(args.seed + 10_000)
     horizon = pointenv.MUJOCO[args.env]["horizon"]
-    dim = pointenv.make_mujoco(args.env).observation_space.shape[0]
+    probe = pointenv.make_mujoco(args.env)
+    dim = probe.observation_space.shape[0]
+    probe.close()
     goals = np.zeros((args.eval_trajectories, dim), np.float32)  # goals vary only in the location dims
     goals[:, list(loc)] = 2 * rng.beta(args.goal_prior_beta, args.goal_prior_beta, (len(goals), len(loc))) - 1
     angles = np.arange(8) * np.pi / 4  # 8 directions for the figure (1-d: 8 evenly spaced x-goals)

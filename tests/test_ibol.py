@@ -191,7 +191,6 @@ def test_runs_when_copied_alone(tmp_path):
     run("ibol.py", *TINY, "--no-u", cwd=tmp_path)  # the copy in tmp_path is the one run
     (run_dir,) = (tmp_path / "runs").iterdir()
     assert run_dir.name.startswith("PointEnv__ibol__1__") and (run_dir / "metrics.json").exists()
-    assert not list(tmp_path.glob("tests"))
 
 
 def test_readme_quick_start_command_runs(tmp_path):

@@ -41,8 +41,10 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
     # Euclidean (HIRO-style): target s_{il} + g over the position dims; exact tracking gives 0
     s2 = torch.zeros(1, 3, 4)
     s2[0, 1:, 0] = 1.0
-    r2 = L.euclidean_reward(s2, goal, macro_step=2, pos_dims=2)
-    assert r2[0, 0].item() == pytest.approx(-(1 - 1) / math.sqrt(2)) and r2[0, 1].item() == 0.0
+    assert L.euclidean_reward(s2, goal, macro_step=2, pos_dims=2).tolist() == [[0.0, 0.0]]
+    # goal -e_0: target (-1, 0) while the state reaches (1, 0): distance 2, scaled by 1/sqrt(2)
+    r3 = L.euclidean_reward(s2, -goal, macro_step=2, pos_dims=2)
+    assert r3[0].tolist() == pytest.approx([-math.sqrt(2), -math.sqrt(2)])
 
 
 @pytest.fixture(scope="module")
