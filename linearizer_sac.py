@@ -85,13 +85,21 @@ class Args:
     gamma: float = 0.99
     """discount (appendix I.4)"""
     tau: float = 0.005
-    """target smoothing coefficient (appendix I.4), applied once per epoch ([code])"""
+    """target smoothing coefficient (appendix I.4)"""
+    target_update: Optional[Literal["step", "epoch"]] = None
+    """when the targets move by tau: once per epoch ([code], with --paper's 4 steps per epoch) or after
+    every gradient step (small default: with 64 steps per epoch, once per epoch lags 64x behind)"""
     alpha: float = 0.1
     """initial entropy coefficient (appendix I.4: 0.1), tuned automatically"""
     target_entropy_scale: float = 0.5
     """target entropy = -scale * dim(A) (appendix I.4: -dim(A)/2)"""
     goal_prior_beta: Optional[float] = None
     """a of the goal prior 2 Beta(a, a) - 1 (appendix I.4: 1 for Ant and Humanoid, 2 otherwise)"""
+    goal_dims: Optional[Literal["all", "positions", "loc"]] = None
+    """which state dims the goal g spans: all = every dim (appendix H; with --paper), positions = the qpos
+    dims without velocities (appendix I.7, HIRO's goal space; the default with --reward euclidean), loc =
+    the location dims only (the small default: x-y is 2 of Ant's 29 dims, and a 29-d goal does not
+    learn to move in 30 minutes on two cores; see the module docstring)"""
     reward: Literal["inner", "euclidean"] = "inner"
     """inner: <g, s_{(i+1)l} - s_{il}> (appendix H); euclidean: HIRO-style distance (figure 6)"""
     macro_step: int = 10
@@ -127,7 +135,8 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
 POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
-SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True)
+SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
+             target_update="step")
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -141,10 +150,15 @@ def resolve_args(args: Args) -> Args:
     if args.env not in ENV_PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
     preset = ENV_PRESETS[args.env]
-    sizes = dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048) if args.paper else SMALL
+    sizes = (dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048, target_update="epoch")
+             if args.paper else SMALL)
     for k, v in {**preset, **sizes}.items():
         if hasattr(args, k) and getattr(args, k) is None:
             setattr(args, k, v)
+    if args.goal_dims is None:
+        args.goal_dims = "positions" if args.reward == "euclidean" else ("all" if args.paper else "loc")
+    if args.reward == "euclidean" and args.goal_dims == "all":
+        fail("--reward euclidean excludes the velocity dims from the goal (HIRO): --goal-dims positions or loc")
     if args.reward_norm is None:  # --paper: [code] normalizes only without a replay buffer
         args.reward_norm = not args.replay_buffer
     horizon = pointenv.MUJOCO[args.env]["horizon"]
@@ -157,6 +171,12 @@ def resolve_args(args: Args) -> Args:
     if not (args.goal_prior_beta > 0 and args.lr > 0 and args.alpha > 0 and 0 < args.gamma <= 1):
         fail("--goal-prior-beta, --lr, --alpha must be > 0 and --gamma in (0, 1]")
     return args
+
+
+def goal_dims(args: Args, dim: int) -> list[int]:
+    """The state dims the goal spans (--goal-dims), in order."""
+    return {"all": list(range(dim)), "positions": list(range(POS_DIMS[args.env])),
+            "loc": list(pointenv.MUJOCO[args.env]["loc_dims"])}[args.goal_dims]
 
 
 def atomic_save(obj, path: str, save=torch.save):
@@ -189,10 +209,10 @@ def mlp(n_in: int, hidden: int, n_out: int, act) -> nn.Sequential:
 class Actor(nn.Module):
     """tanh-Gaussian pi_lin(a | s, g), rescaled to the env's action box."""
 
-    def __init__(self, inputs: Inputs, dim: int, act_dim: int, hidden: int, low, high):
+    def __init__(self, inputs: Inputs, dim: int, goal_dim: int, act_dim: int, hidden: int, low, high):
         super().__init__()
         self.inputs = inputs
-        self.net = mlp(2 * dim, hidden, 2 * act_dim, nn.Tanh)
+        self.net = mlp(dim + goal_dim, hidden, 2 * act_dim, nn.Tanh)
         self.register_buffer("scale", torch.as_tensor((high - low) / 2, dtype=torch.float32))
         self.register_buffer("bias", torch.as_tensor((high + low) / 2, dtype=torch.float32))
 
@@ -213,10 +233,10 @@ class Actor(nn.Module):
 
 
 class QNet(nn.Module):
-    def __init__(self, inputs: Inputs, dim: int, act_dim: int, hidden: int):
+    def __init__(self, inputs: Inputs, dim: int, goal_dim: int, act_dim: int, hidden: int):
         super().__init__()
         self.inputs = inputs
-        self.net = mlp(2 * dim + act_dim, hidden, 1, nn.ReLU)
+        self.net = mlp(dim + goal_dim + act_dim, hidden, 1, nn.ReLU)
 
     def forward(self, obs, goal, a):
         return self.net(torch.cat([self.inputs(obs, goal), a], -1)).squeeze(-1)
@@ -225,9 +245,9 @@ class QNet(nn.Module):
 # ----------------------------------------------------------------------------------------------------
 # rewards (appendix H)
 def inner_product_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
-    """states_n (n, T + 1, D) normalized, goal (n, D) -> rewards (n, T).
+    """states_n (n, T + 1, G) normalized, restricted to the goal dims, goal (n, G) -> rewards (n, T).
 
-    Macro step i earns <g, s_{(i+1)l} - s_{il}> / sqrt(D), spread evenly over its l steps ([code]).
+    Macro step i earns <g, s_{(i+1)l} - s_{il}> / sqrt(G), spread evenly over its l steps ([code]).
     """
     n, t1, dim = states_n.shape
     starts = states_n[:, :-1:macro_step]  # (n, T / l, D)
@@ -236,13 +256,13 @@ def inner_product_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step:
     return r.repeat_interleave(macro_step, 1)
 
 
-def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int, pos_dims: int) -> torch.Tensor:
-    """HIRO-style (figure 6): at each step of macro step i, -||s_{t+1} - (s_{il} + g)|| over the position
-    dims (the velocity dims are excluded from the goal), in normalized coordinates."""
+def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
+    """HIRO-style (figure 6): at each step of macro step i, -||s_{t+1} - (s_{il} + g)|| / sqrt(G) over the
+    goal dims (positions: the velocity dims are excluded from the goal), in normalized coordinates.
+    states_n (n, T + 1, G) restricted to the goal dims, goal (n, G) -> rewards (n, T)."""
     n, t1, dim = states_n.shape
-    starts = states_n[:, :-1:macro_step, :pos_dims].repeat_interleave(macro_step, 1)  # (n, T, P)
-    target = starts + goal[:, None, :pos_dims]
-    return -(states_n[:, 1:, :pos_dims] - target).norm(dim=-1) / math.sqrt(pos_dims)
+    starts = states_n[:, :-1:macro_step].repeat_interleave(macro_step, 1)  # (n, T, G)
+    return -(states_n[:, 1:] - (starts + goal[:, None])).norm(dim=-1) / math.sqrt(dim)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -294,13 +314,15 @@ def evaluate(args: Args, lin_path: str, run_dir: str, epoch: int) -> dict:
     probe = pointenv.make_mujoco(args.env)
     dim = probe.observation_space.shape[0]
     probe.close()
-    goals = np.zeros((args.eval_trajectories, dim), np.float32)  # goals vary only in the location dims
-    goals[:, list(loc)] = 2 * rng.beta(args.goal_prior_beta, args.goal_prior_beta, (len(goals), len(loc))) - 1
+    gd = goal_dims(args, dim)
+    loc_g = [gd.index(d) for d in loc]  # where the location dims sit in the goal vector
+    goals = np.zeros((args.eval_trajectories, len(gd)), np.float32)  # goals vary only in the location dims
+    goals[:, loc_g] = 2 * rng.beta(args.goal_prior_beta, args.goal_prior_beta, (len(goals), len(loc))) - 1
     angles = np.arange(8) * np.pi / 4  # 8 directions for the figure (1-d: 8 evenly spaced x-goals)
     directions = (np.stack([np.cos(angles), np.sin(angles)], 1) if len(loc) == 2
                   else np.linspace(-1, 1, 8)[:, None])
-    fig_goals = np.zeros((8, dim), np.float32)
-    fig_goals[:, list(loc)] = directions
+    fig_goals = np.zeros((8, len(gd)), np.float32)
+    fig_goals[:, loc_g] = directions
     paths = {}
     for key, ckpt, g in (("linearizer", lin_path, np.concatenate([goals, fig_goals])),
                          ("random", None, goals)):
@@ -354,10 +376,11 @@ def plot_traces(paths, directions, result, path, title):
 def export_linearizer(actor: Actor, args: Args, path: str):
     """The deterministic policy with its normalization inside, as a torch.export program with its metadata."""
     dim = int(actor.inputs.mean.numel())
+    gd = goal_dims(args, dim)
     meta = {"env": args.env, "macro_step": args.macro_step, "loc_dims": list(pointenv.MUJOCO[args.env]["loc_dims"]),
-            "obs_dim": dim, "act_dim": int(actor.scale.numel()), "reward": args.reward}
+            "obs_dim": dim, "act_dim": int(actor.scale.numel()), "reward": args.reward, "goal_dims": gd}
     batch = torch.export.Dim("batch", min=1)
-    program = torch.export.export(actor.eval(), (torch.zeros(2, dim), torch.zeros(2, dim)),
+    program = torch.export.export(actor.eval(), (torch.zeros(2, dim), torch.zeros(2, len(gd))),
                                   dynamic_shapes=({0: batch}, {0: batch}))
     atomic_save(program, path, save=lambda p, f: torch.export.save(p, f, extra_files={"meta.json": json.dumps(meta)}))
     actor.train()
@@ -385,6 +408,14 @@ def alpha_loss(log_alpha, logp, target_entropy):
     return -(log_alpha * (logp + target_entropy)).mean()
 
 
+@torch.no_grad()
+def soft_update(tau: float, *pairs):
+    """target <- (1 - tau) target + tau online, for each (online, target) pair."""
+    for net, tgt in pairs:
+        for p, pt in zip(net.net.parameters(), tgt.net.parameters()):
+            pt.mul_(1 - tau).add_(tau * p)
+
+
 def main(args: Args):
     args = resolve_args(args)
     run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
@@ -408,9 +439,9 @@ def main(args: Args):
 
     mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
     inputs = Inputs(mean, std, loc)
-    actor = Actor(inputs, dim, act_dim, args.hidden, low, high)
-    q1, q2 = QNet(inputs, dim, act_dim, args.hidden), QNet(inputs, dim, act_dim, args.hidden)
-    q1_t, q2_t = QNet(inputs, dim, act_dim, args.hidden), QNet(inputs, dim, act_dim, args.hidden)
+    gd = goal_dims(args, dim)
+    actor = Actor(inputs, dim, len(gd), act_dim, args.hidden, low, high)
+    q1, q2, q1_t, q2_t = (QNet(inputs, dim, len(gd), act_dim, args.hidden) for _ in range(4))
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
     log_alpha = torch.tensor(math.log(args.alpha), requires_grad=True)
@@ -422,7 +453,7 @@ def main(args: Args):
     buffer = None
     if args.replay_buffer:
         buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
-                  (("obs", dim), ("goal", dim), ("a", act_dim), ("r", 1), ("next", dim), ("done", 1))}
+                  (("obs", dim), ("goal", len(gd)), ("a", act_dim), ("r", 1), ("next", dim), ("done", 1))}
         buf_n, buf_i = 0, 0
     r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
     writer = SummaryWriter(run_dir)
@@ -433,19 +464,19 @@ def main(args: Args):
     bar = tqdm(range(args.epochs), desc="linearizer", mininterval=1.0, disable=None)
     for epoch in bar:
         a_ = args.goal_prior_beta
-        goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, dim)) - 1, dtype=torch.float32)
+        goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
         states, actions, alive = collect(envs, actor, goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
         states_n = (states - mean) / std
         if args.reward == "inner":
-            rewards = inner_product_reward(states_n, goals, args.macro_step)
+            rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
         else:
-            rewards = euclidean_reward(states_n, goals, args.macro_step, POS_DIMS[args.env])
+            rewards = euclidean_reward(states_n[..., gd], goals, args.macro_step)
         rewards = rewards + args.alive_bonus
         done = torch.zeros_like(rewards)
         done[:, -1] = 1.0  # [code] the time-limit step is terminal
         done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(len(alive), 1)], 1))  # termination
         keep = alive.reshape(-1) > 0
-        flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, dim)[keep],
+        flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, len(gd))[keep],
                 actions.reshape(-1, act_dim)[keep], rewards.reshape(-1, 1)[keep], states[:, 1:].reshape(-1, dim)[keep],
                 done.reshape(-1, 1)[keep]]
         if buffer is not None:
@@ -482,10 +513,10 @@ def main(args: Args):
             a_opt.zero_grad()
             a_loss.backward()
             a_opt.step()
-        with torch.no_grad():  # [code] target networks once per epoch
-            for net, tgt in ((q1, q1_t), (q2, q2_t)):
-                for p, pt in zip(net.net.parameters(), tgt.net.parameters()):
-                    pt.mul_(1 - args.tau).add_(args.tau * p)
+            if args.target_update == "step":
+                soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+        if args.target_update == "epoch":  # [code] target networks once per epoch
+            soft_update(args.tau, (q1, q1_t), (q2, q2_t))
         done_epochs = epoch + 1
         if done_epochs % 10 == 0 or done_epochs == args.epochs:
             sps = done_epochs * steps / (time.time() - t0)

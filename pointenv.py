@@ -160,8 +160,8 @@ def make_mujoco(name: str, horizon: int | None = None) -> gym.Env:
 def load_linearizer(path: str, env_name: str | None = None):
     """(policy, meta) from a linearizer_sac.py checkpoint; refuses one made for another env.
 
-    policy(obs (B, D) raw, goal (B, D) in [-1, 1]) -> deterministic action (B, A) in the env's units;
-    meta: env, macro_step, loc_dims, obs_dim, act_dim.
+    policy(obs (B, D) raw, goal (B, G) in [-1, 1]) -> deterministic action (B, A) in the env's units;
+    meta: env, macro_step, loc_dims, obs_dim, act_dim, goal_dims (the state dims g spans; goal (B, G)).
     """
     import torch
 
@@ -219,9 +219,9 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
 class LinearizedBatch:
     """n linearized MuJoCo envs stepped by worker processes (SPEC section 4, "The linearized environment").
 
-    The action is a goal g in [-1, 1]^D held for `macro_step` inner steps of the frozen deterministic
-    linearizer (checkpoint=None: uniform random inner actions, the coverage baseline); an env that
-    terminates holds its last observation. After `step`, `trace` (n, macro_step, len(loc_dims)) holds the
+    The action is a goal g in [-1, 1]^G (G = the checkpoint's goal dims) held for `macro_step` inner steps
+    of the frozen deterministic linearizer (checkpoint=None: uniform random inner actions, the coverage
+    baseline); an env that terminates holds its last observation. After `step`, `trace` (n, macro_step, len(loc_dims)) holds the
     location at every inner step and `done` (n,) which envs have ended. Each worker steps a whole batch
     per message: one process per env pays a pipe round trip per step, which is slower on two cores.
     """
@@ -239,7 +239,9 @@ class LinearizedBatch:
         env = make_mujoco(name)
         dim = env.observation_space.shape[0]
         self.observation_space = env.observation_space
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        # the goal spans the checkpoint's goal dims (all D dims in the paper; linearizer_sac.py --goal-dims)
+        goal_dim = len(self.meta.get("goal_dims", range(dim)))
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (goal_dim,), np.float32)
         self.loc_dims = MUJOCO[name]["loc_dims"]
         self.loc_range = None  # no fixed range on MuJoCo: the metrics fall back to min-max
         env.close()

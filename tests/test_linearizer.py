@@ -41,16 +41,18 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
     # Euclidean (HIRO-style): target s_{il} + g over the position dims; exact tracking gives 0
     s2 = torch.zeros(1, 3, 4)
     s2[0, 1:, 0] = 1.0
-    assert L.euclidean_reward(s2, goal, macro_step=2, pos_dims=2).tolist() == [[0.0, 0.0]]
+    assert L.euclidean_reward(s2[..., :2], goal[:, :2], macro_step=2).tolist() == [[0.0, 0.0]]
     # goal -e_0: target (-1, 0) while the state reaches (1, 0): distance 2, scaled by 1/sqrt(2)
-    r3 = L.euclidean_reward(s2, -goal, macro_step=2, pos_dims=2)
+    r3 = L.euclidean_reward(s2[..., :2], -goal[:, :2], macro_step=2)
     assert r3[0].tolist() == pytest.approx([-math.sqrt(2), -math.sqrt(2)])
 
 
 @pytest.fixture(scope="module")
 def tiny_linearizer(tmp_path_factory):
     d = tmp_path_factory.mktemp("lin")
-    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--run-dir", "r", cwd=d)
+    # the paper's goal space (all 29 dims) and its no-buffer mode
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
+        "--run-dir", "r", cwd=d)
     return d / "r"
 
 
@@ -77,12 +79,17 @@ def test_presets():
     assert paper.replay_buffer is False and L.resolve_args(L.Args(env="Hopper", paper=True)).replay_buffer
     assert small.reward_norm and paper.reward_norm  # Ant --paper: no buffer, so normalized ([code])
     assert not L.resolve_args(L.Args(env="Hopper", paper=True)).reward_norm
+    assert (small.goal_dims, paper.goal_dims, small.target_update, paper.target_update) == ("loc", "all", "step", "epoch")
+    assert L.resolve_args(L.Args(env="Ant", reward="euclidean")).goal_dims == "positions"
     hum = L.resolve_args(L.Args(env="Humanoid", paper=True))
     assert (hum.epochs, hum.trajectories, hum.alive_bonus, hum.goal_prior_beta) == (300_000, 5, 0.03, 1.0)
 
 
 def test_cli_end_to_end_with_buffer_and_1d_location(tmp_path):
     run("linearizer_sac.py", "--env", "HalfCheetah", *TINY_LIN, "--run-dir", "r", cwd=tmp_path)
+    policy, meta = pointenv.load_linearizer(str(tmp_path / "r" / "linearizer.pt2"), "HalfCheetah")
+    assert meta["goal_dims"] == [0]  # the small default: the goal spans the location (x) only
+    assert policy(torch.zeros(3, 18), torch.ones(3, 1)).shape == (3, 6)
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert m["cells"] == 32 and json.loads((tmp_path / "r" / "args.json").read_text())["replay_buffer"] is True
     opt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)["optimizer"]
@@ -133,6 +140,7 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
     (["--env", "Nope"], "unknown env 'Nope'"),
     (["--env", "Ant", "--macro-step", "7"], "must divide Ant's horizon 200"),
     (["--run-dir", "exists"], "exists"),
+    (["--reward", "euclidean", "--goal-dims", "all"], "excludes the velocity dims"),
 ])
 def test_bad_input(tmp_path, args, message):
     (tmp_path / "exists").mkdir()
@@ -154,7 +162,7 @@ def test_collect_keeps_the_initial_state_and_moves():
 
     envs = [pointenv.make_mujoco("Ant") for _ in range(2)]
     inputs = L.Inputs(torch.zeros(29), torch.ones(29), (0, 1))
-    actor = L.Actor(inputs, 29, 8, 16, envs[0].action_space.low, envs[0].action_space.high)
+    actor = L.Actor(inputs, 29, 29, 8, 16, envs[0].action_space.low, envs[0].action_space.high)
     torch.manual_seed(0)
     states, actions, alive = L.collect(envs, actor, torch.zeros(2, 29), [3, 4], horizon=20)
     reset = np.stack([pointenv.make_mujoco("Ant").reset(seed=s)[0] for s in (3, 4)])
