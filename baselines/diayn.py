@@ -1,0 +1,545 @@
+"""DIAYN (Eysenbach et al., ICLR 2019) with continuous skills, as the IBOL paper runs it (appendix I.3, I.4, J).
+
+  skill prior       z ~ N(0, I), one per trajectory, 2-d
+  skill policy      pi(g | s, z)                      (2-layer tanh MLP, one Beta per action dim)
+  discriminator     q(z | s) = N(mu(s), diag sigma(s)^2) (2-layer ReLU MLPs, learned diagonal std)
+  reward            r_t = log q(z | s_{t+1}) - log p(z), recomputed with the current discriminator at
+                    every gradient step (rewards are never stored in the buffer)
+
+The policy is trained with SAC (twin Q, ReLU MLPs on [s, z, a]) from a replay buffer: each epoch samples
+`num_trajectories` trajectories, then takes 64 gradient steps of minibatch 256 on the discriminator, the
+Q functions, the policy and (with --autotune) the entropy coefficient (appendix I.4). The entropy
+coefficient is fixed at 1e-1 by default (appendix I.4: DIAYN 1e-1, DIAYN-L 1e-2; appendix J grid
+--alpha {1e1, 1e-1, 1e-3} and --autotune).
+
+SAC with a Beta policy: actions are sampled with Beta's reparameterized rsample, and log pi is taken of
+the action rescaled to [-1, 1] (the entropy is then independent of the env's action box, so the automatic
+target -dim(A) means the same on every env).
+
+Small default on PointEnv (appendix J: width 32, lr 3e-4; fewer epochs, see --epochs), about 6 minutes:
+    python baselines/diayn.py --env PointEnv
+On a linearizer (DIAYN-L, appendix I.4: width 512, lr 1e-4, alpha 1e-2 with --paper):
+    python baselines/diayn.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
+--xyo hides the location dims from the policy and the Q functions and gives them alone to the
+discriminator (the x-y prior of DADS, appendix I.2 and figure 7).
+
+The run directory is that of ibol.py (args.json, TensorBoard, checkpoint.pt, eval_samples.npz,
+metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` compares them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+try:
+    import metrics
+    import pointenv
+except ImportError:  # run from the repo as baselines/diayn.py: the shared modules sit one level up
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    import metrics
+    import pointenv
+
+
+@dataclass
+class Args:
+    env: str = "PointEnv"
+    """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""
+    linearizer: Optional[str] = None
+    """linearizer.pt2 of a linearizer_sac.py run: DIAYN-L acts with goals held for l steps of it"""
+    xyo: bool = False
+    """'-XYO' (appendix I.2, figure 7): the location dims are hidden from the policy and the Q functions,
+    and the discriminator reads only them"""
+    workers: int = 2
+    """processes stepping the linearized MuJoCo envs"""
+    paper: bool = False
+    """the paper's sizes (appendix I.3-I.4, J): epochs and width"""
+    exp_name: str = "diayn"
+    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    seed: int = 1
+    """seed of random, numpy, torch and the env"""
+    threads: int = 1
+    """torch CPU threads (width-32 networks run faster on one)"""
+    epochs: Optional[int] = None
+    """training epochs (default: the env preset; appendix J trains 5e3 on PointEnv)"""
+    num_trajectories: Optional[int] = None
+    """trajectories sampled per epoch (default: the env preset)"""
+    grad_steps: int = 64
+    """SAC gradient steps per epoch (appendix I.4: 64)"""
+    batch_size: int = 256
+    """minibatch size (appendix I.4: 256)"""
+    buffer_size: int = 1_000_000
+    """replay buffer capacity in transitions"""
+    lr: Optional[float] = None
+    """Adam learning rate of every network (appendix I.4: 1e-4; J: 3e-4 on PointEnv)"""
+    hidden: Optional[int] = None
+    """width of every network (appendix I.3: 512; J: 32 on PointEnv)"""
+    dim_z: int = 2
+    """skill dimension (2-d continuous skills)"""
+    alpha: Optional[float] = None
+    """entropy coefficient (appendix I.4: 1e-1 DIAYN, 1e-2 DIAYN-L; J grid {1e1, 1e-1, 1e-3}); the
+    initial value with --autotune"""
+    autotune: bool = False
+    """automatic entropy adjustment (Haarnoja et al. 2018b) towards --target-entropy-scale x -dim(A)"""
+    target_entropy_scale: float = 1.0
+    """target entropy = -scale * dim(A), of the action in [-1, 1]"""
+    gamma: float = 0.99
+    """discount"""
+    tau: float = 0.005
+    """target smoothing coefficient, after every gradient step"""
+    add_log_pz: bool = True
+    """include -log p(z) in the reward (official DIAYN; a constant per trajectory)"""
+    obs_norm: Optional[str] = None
+    """state normalization (appendix I.4): random (PointEnv default), ema (linearizer default), none"""
+    ema_rate: float = 0.001
+    """per-observation rate of the ema normalizer"""
+    eval_every: int = 1000
+    """epochs between evaluations; the last epoch always evaluates"""
+    eval_trajectories: int = 2000
+    """trajectories with z ~ N(0, I) for the metrics (appendix I.6: 2000)"""
+    eval_sample: bool = False
+    """evaluate with sampled actions instead of the policy's mode"""
+    checkpoint_every: int = 500
+    """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    run_dir: Optional[str] = None
+    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+
+
+_MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, alpha=1e-2, obs_norm="ema")
+PRESETS = {
+    "PointEnv": dict(epochs=1000, num_trajectories=64, lr=3e-4, hidden=32, alpha=1e-1, obs_norm="random"),
+    **{name: _MUJOCO for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
+}
+PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64)
+                                          for n in ("Ant", "HalfCheetah", "Hopper", "Humanoid")}}
+EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
+BETA_EPS = 1e-6
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+# ----------------------------------------------------------------------------------------------------
+# helpers (the same as ibol.py's, so that this file runs alone)
+def fail(msg: str):
+    print(f"diayn.py: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def resolve_args(args: Args) -> Args:
+    if args.env not in PRESETS:
+        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    for k in ("epochs", "num_trajectories", "grad_steps", "batch_size", "buffer_size", "hidden", "dim_z",
+              "threads", "eval_every", "eval_trajectories", "checkpoint_every", "workers"):
+        if getattr(args, k) < 1:
+            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    if not (args.alpha > 0 and args.lr > 0 and 0 < args.gamma <= 1 and 0 < args.tau <= 1):
+        fail("--alpha and --lr must be > 0, --gamma and --tau in (0, 1]")
+    if args.obs_norm not in ("random", "ema", "none"):
+        fail(f"--obs-norm must be random, ema or none, got {args.obs_norm!r}")
+    if args.obs_norm == "random" and args.env != "PointEnv":
+        fail("--obs-norm random is for PointEnv; on the linearized MuJoCo envs use ema (appendix I.4) or none")
+    if args.xyo and args.env == "PointEnv":
+        fail("--xyo hides x-y, which is all of PointEnv's state")
+    return args
+
+
+def atomic_save(obj, path: str):
+    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def random_state_stats(env, n: int, seed: int):
+    """Per-dim mean and std of every state of n uniform-random-action trajectories (appendix I.4)."""
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    states = [env.reset(n, rng)]
+    for _ in range(env.horizon):
+        states.append(env.step(rng.uniform(low, high, (n, len(low))).astype(np.float32)))
+    states = np.concatenate(states)
+    return torch.as_tensor(states.mean(0)), torch.as_tensor(states.std(0) + 1e-8)
+
+
+def fixed_eval_skills() -> np.ndarray:
+    """The 49 skills of every traces figure: the origin and 8 directions x radii 0.5..3."""
+    angles = np.arange(8) * np.pi / 4
+    z = [(r * np.cos(a), r * np.sin(a)) for r in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0) for a in angles]
+    return np.array([(0.0, 0.0)] + z, dtype=np.float32)
+
+
+def skill_colors(z: np.ndarray) -> np.ndarray:
+    from matplotlib.colors import hsv_to_rgb
+
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
+    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
+
+
+class ObsNormalizer(nn.Module):
+    """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor):
+        super().__init__()
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("std", std.float())
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self.mean) / self.std
+
+    @torch.no_grad()
+    def update(self, states: torch.Tensor, rate: float):
+        x = states.reshape(-1, states.shape[-1])
+        w = 1 - (1 - rate) ** len(x)
+        delta = x.mean(0) - self.mean
+        var = (1 - w) * self.std.pow(2) + w * x.var(0, unbiased=False) + w * (1 - w) * delta.pow(2)
+        self.mean += w * delta
+        self.std.copy_(var.sqrt().clamp_min(1e-6))
+
+
+def mlp(n_in: int, hidden: int, n_out: int, act) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), act(), nn.Linear(hidden, hidden), act(), nn.Linear(hidden, n_out))
+
+
+# ----------------------------------------------------------------------------------------------------
+# networks (appendix I.3: tanh in the policy, ReLU elsewhere)
+class BetaPolicy(nn.Module):
+    """pi(g | s, z): one Beta per action dim, alpha, beta = softplus + 1.05 ([code] IBOL's Beta head)."""
+
+    def __init__(self, obs_dim: int, dim_z: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.net = mlp(obs_dim + dim_z, hidden, 2 * act_dim, nn.Tanh)
+
+    def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return F.softplus(self.net(torch.cat([s, z], -1))) + 1.05
+
+    def sample(self, s, z):
+        """-> x in (0, 1) (reparameterized) and log pi of the action 2x - 1 in [-1, 1]."""
+        a, b = self(s, z).chunk(2, -1)
+        dist = torch.distributions.Beta(a, b, validate_args=False)
+        x = dist.rsample().clamp(BETA_EPS, 1 - BETA_EPS)
+        return x, (dist.log_prob(x) - math.log(2.0)).sum(-1)
+
+    def mode(self, s, z):
+        a, b = self(s, z).chunk(2, -1)
+        return (a - 1) / (a + b - 2)
+
+
+class QNet(nn.Module):
+    def __init__(self, obs_dim: int, dim_z: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.net = mlp(obs_dim + dim_z + act_dim, hidden, 1, nn.ReLU)
+
+    def forward(self, s, z, x):
+        return self.net(torch.cat([s, z, 2 * x - 1], -1)).squeeze(-1)
+
+
+class Discriminator(nn.Module):
+    """q(z | s) = N(mu(s), diag sigma(s)^2): separate ReLU MLPs for the mean and the log-std."""
+
+    def __init__(self, obs_dim: int, dim_z: int, hidden: int):
+        super().__init__()
+        self.mean, self.log_std = mlp(obs_dim, hidden, dim_z, nn.ReLU), mlp(obs_dim, hidden, dim_z, nn.ReLU)
+
+    def log_prob(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        std = self.log_std(s).clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+        return log_normal(z, self.mean(s), std)
+
+
+def log_normal(x, mean, std):
+    """log N(x; mean, std^2) summed over the last dim."""
+    return (-0.5 * ((x - mean) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def diayn_reward(disc: Discriminator, s_next: torch.Tensor, z: torch.Tensor, add_log_pz: bool) -> torch.Tensor:
+    """r = log q(z | s') - log p(z), p = N(0, I) (Eysenbach et al. 2019, eq. 3 for continuous z)."""
+    r = disc.log_prob(s_next, z)
+    if add_log_pz:
+        r = r - log_normal(z, torch.zeros_like(z), torch.ones_like(z))
+    return r
+
+
+# ----------------------------------------------------------------------------------------------------
+# SAC losses
+def critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward):
+    """0.5 MSE of both Q functions to r + gamma (1 - d) (min Q'(s', a') - alpha log pi(a' | s'))."""
+    with torch.no_grad():
+        x2, logp2 = pi.sample(b["pi_next"], b["z"])
+        q_next = torch.min(q1_t(b["pi_next"], b["z"], x2), q2_t(b["pi_next"], b["z"], x2)) - alpha * logp2
+        target = reward + args.gamma * (1 - b["done"]) * q_next
+    return 0.5 * ((q1(b["pi_obs"], b["z"], b["x"]) - target).pow(2).mean()
+                  + (q2(b["pi_obs"], b["z"], b["x"]) - target).pow(2).mean())
+
+
+def actor_loss(b, pi, q1, q2, alpha):
+    x, logp = pi.sample(b["pi_obs"], b["z"])
+    return (alpha * logp - torch.min(q1(b["pi_obs"], b["z"], x), q2(b["pi_obs"], b["z"], x))).mean(), logp.detach()
+
+
+@torch.no_grad()
+def soft_update(tau: float, *pairs):
+    for net, tgt in pairs:
+        torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), tau)
+
+
+# ----------------------------------------------------------------------------------------------------
+def views(args, env, norm: ObsNormalizer, s_raw: torch.Tensor):
+    """Normalized state -> (what the policy and Q see, what the discriminator sees)."""
+    s = norm(s_raw)
+    if not args.xyo:
+        return s, s
+    loc = list(env.loc_dims)
+    keep = [i for i in range(s.shape[-1]) if i not in loc]
+    return s[..., keep], s[..., loc]
+
+
+def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
+    return (low + (high - low) * x).numpy()
+
+
+@torch.no_grad()
+def collect(args, env, pi, norm, low, high):
+    """args.num_trajectories trajectories with the stochastic policy -> raw states (N, T+1, obs), skills
+    (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination)."""
+    n = args.num_trajectories
+    s = torch.from_numpy(env.reset(n))
+    z = torch.randn(n, args.dim_z)
+    states, xs, alive = [s], [], []
+    live = torch.ones(n)
+    for _ in range(env.horizon):
+        x, _ = pi.sample(views(args, env, norm, s)[0], z)
+        s = torch.from_numpy(env.step(to_action(x, low, high)))
+        states.append(s)
+        xs.append(x)
+        alive.append(live.clone())
+        if hasattr(env, "done"):
+            live = live * torch.as_tensor(~env.done, dtype=torch.float32)
+    return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
+
+
+@torch.no_grad()
+def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
+    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step."""
+    paths = []
+    for i in range(0, len(z), chunk):
+        zc = z[i:i + chunk]
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
+        path = [s[:, None, list(env.loc_dims)].numpy()]
+        for _ in range(env.horizon):
+            obs = views(args, env, norm, s)[0]
+            x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
+            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            path.append(env.trace)
+        paths.append(np.concatenate(path, 1))
+    return np.concatenate(paths)
+
+
+def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
+    """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure."""
+    fixed = env.loc_range is not None
+    rng, chunk = (np.random.default_rng(args.seed + 10_000), 100_000) if fixed else (None, 256)
+    with torch.random.fork_rng():
+        torch.manual_seed(args.seed + 10_000)
+        out = {}
+        for key, n in (("", args.eval_trajectories), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
+            z = torch.randn(n, args.dim_z)
+            if n:
+                out["z" + key] = z.numpy()
+                out["s" + key] = rollout_skills(args, env, pi, norm, z, low, high, rng, chunk)[:, -1]
+        if not fixed:
+            out["z_low"], out["s_low"] = out["z"], out["s"]
+        out["s_low_range"] = np.array(env.loc_range if fixed else metrics.minmax_range(out["s"]), dtype=np.float64)
+        z_fixed = fixed_eval_skills()
+        traces = rollout_skills(args, env, pi, norm, torch.from_numpy(z_fixed), low, high, rng, chunk)
+    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out)
+    result = metrics.evaluate_run(out, seed=args.seed)
+    result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
+                  low_bias_ranges="fixed" if fixed else "min-max of S_T",
+                  coverage=metrics.coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
+    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    plot_traces(traces, z_fixed, out["s"], out["z"], env.loc_range, result,
+                os.path.join(run_dir, "traces.png"), f"{os.path.basename(run_dir)}  epoch {epoch}")
+    return result
+
+
+def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
+    two_d = traces.shape[-1] == 2
+    for tr, c in zip(traces, skill_colors(z_fixed)):
+        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+        axes[0].plot(xs, ys, color=c, lw=1.2)
+        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
+    axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
+                      fontsize=9)
+    if two_d:
+        axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+    else:
+        axes[1].scatter(z_finals[:, 0], finals[:, 0], c=skill_colors(z_finals), s=3)
+        axes[1].set(xlabel="z_1", ylabel="x_T")
+    p, lb = result["paper"], result["low_bias"]
+    axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
+                      f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
+                      fontsize=9)
+    for ax in axes:
+        if loc_range is not None:
+            ax.set_xlim(*loc_range[0])
+            ax.set_ylim(*loc_range[1])
+        if two_d:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------------
+def main(args: Args):
+    args = resolve_args(args)
+    try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
+        env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
+    except ValueError as e:
+        fail(str(e))
+    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    if os.path.exists(run_dir):
+        env.close()
+        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "args.json"), "w") as f:
+        json.dump(vars(args), f, indent=1)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    env.action_space.seed(args.seed)
+    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
+
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))
+    norm = ObsNormalizer(*stats)
+    n_loc = len(env.loc_dims)
+    pi_dim, disc_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
+    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1, q2 = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t, q2_t = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    disc = Discriminator(disc_dim, args.dim_z, args.hidden)
+    log_alpha = torch.tensor(math.log(args.alpha), requires_grad=True)
+    target_entropy = -args.target_entropy_scale * act_dim
+    q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr)
+    pi_opt = torch.optim.Adam(pi.parameters(), lr=args.lr)
+    d_opt = torch.optim.Adam(disc.parameters(), lr=args.lr)
+    a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
+
+    # the buffer keeps raw states, so the (EMA) normalization in use applies at every update
+    buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
+              (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
+    buf_n = buf_i = 0
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
+    bar = tqdm(range(args.epochs), desc="diayn", mininterval=1.0, disable=None)
+    t0, result, info = time.time(), None, {}
+    for epoch in bar:
+        states, z, xs, alive = collect(args, env, pi, norm, low, high)
+        if args.obs_norm == "ema":
+            norm.update(states, args.ema_rate)
+        horizon = xs.shape[1]
+        done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
+        done[:, :-1] = alive[:, :-1] - alive[:, 1:]
+        keep = alive.reshape(-1) > 0
+        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
+               "x": xs.reshape(-1, act_dim), "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
+        m = int(keep.sum())
+        idx = (torch.arange(m) + buf_i) % args.buffer_size
+        for k, v in new.items():
+            buffer[k][idx] = v[keep]
+        buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
+
+        for _ in range(args.grad_steps):
+            j = torch.randint(0, buf_n, (args.batch_size,))
+            b = {k: v[j] for k, v in buffer.items()}
+            b["done"] = b["done"].squeeze(-1)
+            b["pi_obs"], _ = views(args, env, norm, b["obs"])
+            b["pi_next"], d_next = views(args, env, norm, b["next"])
+            # discriminator: maximize log q(z | s')
+            d_loss = -disc.log_prob(d_next, b["z"]).mean()
+            d_opt.zero_grad()
+            d_loss.backward()
+            d_opt.step()
+            with torch.no_grad():  # the reward under the current discriminator
+                reward = diayn_reward(disc, d_next, b["z"], args.add_log_pz)
+            alpha = log_alpha.exp().detach()
+            q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
+            q_opt.zero_grad()
+            q_loss.backward()
+            q_opt.step()
+            pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
+            pi_opt.zero_grad()
+            pi_loss.backward()
+            pi_opt.step()
+            if args.autotune:
+                a_loss = -(log_alpha * (logp + target_entropy)).mean()
+                a_opt.zero_grad()
+                a_loss.backward()
+                a_opt.step()
+            soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+        done_epochs = epoch + 1
+        if done_epochs % 10 == 0 or done_epochs == args.epochs:
+            sps = done_epochs * steps_per_epoch / (time.time() - t0)
+            info = {"losses/discriminator": d_loss.item(), "losses/q": q_loss.item(), "losses/policy": pi_loss.item(),
+                    "losses/alpha": log_alpha.exp().item(), "losses/log_pi": logp.mean().item(),
+                    "charts/reward": reward.mean().item(), "charts/SPS": sps}
+            for k, v in info.items():
+                writer.add_scalar(k, v, done_epochs)
+            bar.set_postfix(reward=f"{info['charts/reward']:.2f}", alpha=f"{info['losses/alpha']:.3g}",
+                            sps=f"{sps:.0f}", refresh=False)
+        if done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs:
+            atomic_save({"algo": "diayn", "args": vars(args), "epoch": done_epochs,
+                         "model": {"pi": pi.state_dict(), "q1": q1.state_dict(), "q2": q2.state_dict(),
+                                   "q1_t": q1_t.state_dict(), "q2_t": q2_t.state_dict(), "disc": disc.state_dict(),
+                                   "obs_norm": norm.state_dict(), "log_alpha": log_alpha.detach()},
+                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(), "disc": d_opt.state_dict(),
+                                       "alpha": a_opt.state_dict()}},
+                        os.path.join(run_dir, "checkpoint.pt"))
+        if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
+            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs)
+            for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
+                         ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
+                         ("I_Z_S_low_bias", result["low_bias"]["mi"])):
+                writer.add_scalar(f"metrics/{k}", v, done_epochs)
+    writer.close()
+    bar.close()
+    env.close()
+    p, lb = result["paper"], result["low_bias"]
+    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
+          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
+          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  {time.time() - t0:.0f}s")
+    return run_dir
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

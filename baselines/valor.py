@@ -1,0 +1,475 @@
+"""VALOR (Achiam et al. 2018) with continuous contexts, as the IBOL paper runs it (appendix I.3, I.4, J).
+
+  context prior     z ~ N(0, I), one per trajectory, 2-d
+  policy            pi(g | s, z)                        (2-layer tanh MLP, one Beta per action dim)
+  decoder           q(z | s_0:T) = N(mu, diag sigma^2)  (bidirectional LSTM, mean-pooled over time, then
+                    two 2-layer ReLU heads for the mean and the log-std: IBOL's trajectory encoder)
+  objective         max E[ log q(z | tau) ] + alpha H(pi(. | s, z)),  alpha = 1e-3 (appendix I.4)
+
+The decoder's log-likelihood log q(z | tau) is the reward at the end of the episode (no reward before it,
+no discount), so every action of a trajectory gets the same return. The policy is trained by vanilla
+policy gradient (VPG) with the batch-mean return as baseline, the decoder by maximum likelihood, both
+with 4 gradient steps on the whole batch per epoch (appendix I.4). Without the linearizer the decoder
+reads evenly spaced states (appendix I.3, following Achiam et al.): every --decoder-stride'th state, 10
+by default on PointEnv, the 6 states s_0, s_10, ..., s_50 a VALOR-L with l = 10 would see.
+
+No curriculum: Achiam et al. grow the number of *discrete* contexts when the decoder is accurate enough;
+with continuous Gaussian contexts, as in the IBOL comparison, there is no count to grow.
+
+Small default on PointEnv (appendix J: width 32, lr 3e-4; fewer epochs, see --epochs):
+    python baselines/valor.py --env PointEnv
+On a linearizer (VALOR-L, appendix I.4: width 512, lr 1e-4 with --paper):
+    python baselines/valor.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
+--xyo hides the location dims from the policy and gives them alone to the decoder (appendix I.2, figure 7).
+
+The run directory is that of ibol.py (args.json, TensorBoard, checkpoint.pt, eval_samples.npz,
+metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` compares them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+from tqdm import tqdm
+
+try:
+    import metrics
+    import pointenv
+except ImportError:  # run from the repo as baselines/valor.py: the shared modules sit one level up
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    import metrics
+    import pointenv
+
+
+@dataclass
+class Args:
+    env: str = "PointEnv"
+    """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""
+    linearizer: Optional[str] = None
+    """linearizer.pt2 of a linearizer_sac.py run: VALOR-L acts with goals held for l steps of it"""
+    xyo: bool = False
+    """'-XYO' (appendix I.2, figure 7): the location dims are hidden from the policy, and the decoder
+    reads only them"""
+    workers: int = 2
+    """processes stepping the linearized MuJoCo envs"""
+    paper: bool = False
+    """the paper's sizes (appendix I.3-I.4, J): epochs and width"""
+    exp_name: str = "valor"
+    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    seed: int = 1
+    """seed of random, numpy, torch and the env"""
+    threads: int = 1
+    """torch CPU threads (width-32 networks run faster on one)"""
+    epochs: Optional[int] = None
+    """training epochs (default: the env preset; appendix J trains 5e3 on PointEnv)"""
+    num_trajectories: Optional[int] = None
+    """trajectories sampled per epoch (appendix I.4: 64)"""
+    grad_steps: int = 4
+    """gradient steps per epoch on the whole batch (appendix I.4: 4 for VPG)"""
+    lr: Optional[float] = None
+    """Adam learning rate (appendix I.4: 1e-4; J: 3e-4 on PointEnv)"""
+    hidden: Optional[int] = None
+    """width of every network (appendix I.3: 512; J: 32 on PointEnv)"""
+    dim_z: int = 2
+    """context dimension (2-d continuous contexts)"""
+    alpha: float = 1e-3
+    """entropy coefficient (appendix I.4: 1e-3 for VALOR and VALOR-L; J grid {1e1, 1e-1, 1e-3})"""
+    decoder_stride: Optional[int] = None
+    """the decoder reads s_0, s_k, s_2k, ..., s_T (default: 10 on PointEnv, 1 on a linearizer, whose macro
+    steps already have l = 10; it must divide the horizon)"""
+    baseline: bool = True
+    """subtract the batch-mean return in VPG"""
+    encoder_init_std: float = 0.1
+    """initial std of the decoder (IBOL's encoder: [code] te_init_std)"""
+    encoder_mean_scale: float = 10.0
+    """scale of the initial weights of the decoder mean's last layer (IBOL's [code] te_w_scale)"""
+    obs_norm: Optional[str] = None
+    """state normalization (appendix I.4): random (PointEnv default), ema (linearizer default), none"""
+    ema_rate: float = 0.001
+    """per-observation rate of the ema normalizer"""
+    eval_every: int = 1000
+    """epochs between evaluations; the last epoch always evaluates"""
+    eval_trajectories: int = 2000
+    """trajectories with z ~ N(0, I) for the metrics (appendix I.6: 2000)"""
+    eval_sample: bool = False
+    """evaluate with sampled actions instead of the policy's mode"""
+    checkpoint_every: int = 500
+    """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    run_dir: Optional[str] = None
+    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+
+
+_MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, decoder_stride=1, obs_norm="ema")
+PRESETS = {
+    "PointEnv": dict(epochs=1000, num_trajectories=64, lr=3e-4, hidden=32, decoder_stride=10, obs_norm="random"),
+    **{name: _MUJOCO for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
+}
+PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64)
+                                          for n in ("Ant", "HalfCheetah", "Hopper", "Humanoid")}}
+EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
+BETA_EPS = 1e-6
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
+# ----------------------------------------------------------------------------------------------------
+# helpers (the same as ibol.py's, so that this file runs alone)
+def fail(msg: str):
+    print(f"valor.py: error: {msg}", file=sys.stderr)
+    sys.exit(2)
+
+
+def resolve_args(args: Args) -> Args:
+    if args.env not in PRESETS:
+        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    for k in ("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z", "decoder_stride",
+              "threads", "eval_every", "eval_trajectories", "checkpoint_every", "workers"):
+        if getattr(args, k) < 1:
+            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    if not (args.alpha >= 0 and args.lr > 0 and args.encoder_init_std > 0):
+        fail("--alpha must be >= 0, --lr and --encoder-init-std > 0")
+    if args.obs_norm not in ("random", "ema", "none"):
+        fail(f"--obs-norm must be random, ema or none, got {args.obs_norm!r}")
+    if args.obs_norm == "random" and args.env != "PointEnv":
+        fail("--obs-norm random is for PointEnv; on the linearized MuJoCo envs use ema (appendix I.4) or none")
+    if args.xyo and args.env == "PointEnv":
+        fail("--xyo hides x-y, which is all of PointEnv's state")
+    return args
+
+
+def atomic_save(obj, path: str):
+    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def random_state_stats(env, n: int, seed: int):
+    """Per-dim mean and std of every state of n uniform-random-action trajectories (appendix I.4)."""
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    states = [env.reset(n, rng)]
+    for _ in range(env.horizon):
+        states.append(env.step(rng.uniform(low, high, (n, len(low))).astype(np.float32)))
+    states = np.concatenate(states)
+    return torch.as_tensor(states.mean(0)), torch.as_tensor(states.std(0) + 1e-8)
+
+
+def fixed_eval_skills() -> np.ndarray:
+    """The 49 skills of every traces figure: the origin and 8 directions x radii 0.5..3."""
+    angles = np.arange(8) * np.pi / 4
+    z = [(r * np.cos(a), r * np.sin(a)) for r in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0) for a in angles]
+    return np.array([(0.0, 0.0)] + z, dtype=np.float32)
+
+
+def skill_colors(z: np.ndarray) -> np.ndarray:
+    from matplotlib.colors import hsv_to_rgb
+
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
+    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
+
+
+class ObsNormalizer(nn.Module):
+    """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor):
+        super().__init__()
+        self.register_buffer("mean", mean.float())
+        self.register_buffer("std", std.float())
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return (s - self.mean) / self.std
+
+    @torch.no_grad()
+    def update(self, states: torch.Tensor, rate: float):
+        x = states.reshape(-1, states.shape[-1])
+        w = 1 - (1 - rate) ** len(x)
+        delta = x.mean(0) - self.mean
+        var = (1 - w) * self.std.pow(2) + w * x.var(0, unbiased=False) + w * (1 - w) * delta.pow(2)
+        self.mean += w * delta
+        self.std.copy_(var.sqrt().clamp_min(1e-6))
+
+
+def mlp(n_in: int, hidden: int, n_out: int, act) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(n_in, hidden), act(), nn.Linear(hidden, hidden), act(), nn.Linear(hidden, n_out))
+
+
+# ----------------------------------------------------------------------------------------------------
+# networks (appendix I.3: tanh in the policy, ReLU elsewhere)
+class BetaPolicy(nn.Module):
+    """pi(g | s, z): one Beta per action dim, alpha, beta = softplus + 1.05 ([code] IBOL's Beta head)."""
+
+    def __init__(self, obs_dim: int, dim_z: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.net = mlp(obs_dim + dim_z, hidden, 2 * act_dim, nn.Tanh)
+
+    def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        return F.softplus(self.net(torch.cat([s, z], -1))) + 1.05
+
+    def sample(self, s, z):
+        """-> x in (0, 1) (reparameterized) and log pi of the action 2x - 1 in [-1, 1]."""
+        a, b = self(s, z).chunk(2, -1)
+        dist = torch.distributions.Beta(a, b, validate_args=False)
+        x = dist.rsample().clamp(BETA_EPS, 1 - BETA_EPS)
+        return x, (dist.log_prob(x) - math.log(2.0)).sum(-1)
+
+    def mode(self, s, z):
+        a, b = self(s, z).chunk(2, -1)
+        return (a - 1) / (a + b - 2)
+
+
+class TrajectoryEncoder(nn.Module):
+    """q(z | s_0:T): bidirectional LSTM, mean-pooled over time, then two 2-layer ReLU MLPs to the mean and
+    the log-std of a diagonal Gaussian (appendix I.3: the same trajectory encoder as IBOL's)."""
+
+    def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float):
+        super().__init__()
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)
+        self.mean, self.log_std = mlp(2 * hidden, hidden, dim_z, nn.ReLU), mlp(2 * hidden, hidden, dim_z, nn.ReLU)
+        with torch.no_grad():
+            self.mean[-1].weight.mul_(mean_scale)
+            self.log_std[-1].bias.fill_(math.log(init_std))
+
+    def forward(self, states: torch.Tensor):
+        """states (N, T', obs) -> mean, std (N, dim_z)."""
+        h = self.lstm(states)[0].mean(1)
+        return self.mean(h), self.log_std(h).exp()
+
+
+def log_normal(x, mean, std):
+    """log N(x; mean, std^2) summed over the last dim."""
+    return (-0.5 * ((x - mean) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def valor_losses(args, pi, decoder, batch):
+    """VPG on the terminal reward log q(z | tau) with an entropy bonus, and the decoder's likelihood.
+
+    batch: obs (N, T, obs) what the policy saw, x (N, T, A) its actions in (0, 1), alive (N, T) 0 after a
+    termination, dec_in (N, T', obs') the decoder's input, z (N, d). Returns the summed loss (one Adam over both networks: the reward is
+    detached, so each network gets only its own gradient) and the logged values."""
+    a, b = pi(batch["obs"], batch["z"].unsqueeze(1).expand(-1, batch["obs"].shape[1], -1)).chunk(2, -1)
+    dist = torch.distributions.Beta(a, b, validate_args=False)
+    log_pi = dist.log_prob(batch["x"]).sum(-1) * batch["alive"]  # (N, T)
+    entropy = (dist.entropy() - math.log(2.0)).sum(-1) * batch["alive"]  # of the action in [-1, 1], (N, T)
+    mean, std = decoder(batch["dec_in"])
+    log_q = log_normal(batch["z"], mean, std)  # (N,)
+    ret = log_q.detach()  # the terminal reward, the return of every step (no discount)
+    adv = ret - ret.mean() if args.baseline else ret
+    loss_pi = -(log_pi.sum(1) * adv).mean() - args.alpha * entropy.sum(1).mean()
+    loss_dec = -log_q.mean()
+    info = {"losses/policy": loss_pi.item(), "losses/decoder": loss_dec.item(), "charts/reward": ret.mean().item(),
+            "charts/entropy": entropy.mean().item(), "charts/decoder_std": std.mean().item()}
+    return loss_pi + loss_dec, info
+
+
+# ----------------------------------------------------------------------------------------------------
+def views(args, env, norm: ObsNormalizer, s_raw: torch.Tensor):
+    """Normalized state -> (what the policy sees, what the decoder sees)."""
+    s = norm(s_raw)
+    if not args.xyo:
+        return s, s
+    loc = list(env.loc_dims)
+    keep = [i for i in range(s.shape[-1]) if i not in loc]
+    return s[..., keep], s[..., loc]
+
+
+def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
+    return (low + (high - low) * x).numpy()
+
+
+@torch.no_grad()
+def collect(args, env, pi, norm, low, high):
+    """args.num_trajectories trajectories with the stochastic policy -> raw states (N, T+1, obs), skills
+    (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination)."""
+    n = args.num_trajectories
+    s = torch.from_numpy(env.reset(n))
+    z = torch.randn(n, args.dim_z)
+    states, xs, alive = [s], [], []
+    live = torch.ones(n)
+    for _ in range(env.horizon):
+        x, _ = pi.sample(views(args, env, norm, s)[0], z)
+        s = torch.from_numpy(env.step(to_action(x, low, high)))
+        states.append(s)
+        xs.append(x)
+        alive.append(live.clone())
+        if hasattr(env, "done"):
+            live = live * torch.as_tensor(~env.done, dtype=torch.float32)
+    return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
+
+
+@torch.no_grad()
+def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
+    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step."""
+    paths = []
+    for i in range(0, len(z), chunk):
+        zc = z[i:i + chunk]
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
+        path = [s[:, None, list(env.loc_dims)].numpy()]
+        for _ in range(env.horizon):
+            obs = views(args, env, norm, s)[0]
+            x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
+            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            path.append(env.trace)
+        paths.append(np.concatenate(path, 1))
+    return np.concatenate(paths)
+
+
+def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
+    """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure."""
+    fixed = env.loc_range is not None
+    rng, chunk = (np.random.default_rng(args.seed + 10_000), 100_000) if fixed else (None, 256)
+    with torch.random.fork_rng():
+        torch.manual_seed(args.seed + 10_000)
+        out = {}
+        for key, n in (("", args.eval_trajectories), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
+            z = torch.randn(n, args.dim_z)
+            if n:
+                out["z" + key] = z.numpy()
+                out["s" + key] = rollout_skills(args, env, pi, norm, z, low, high, rng, chunk)[:, -1]
+        if not fixed:
+            out["z_low"], out["s_low"] = out["z"], out["s"]
+        out["s_low_range"] = np.array(env.loc_range if fixed else metrics.minmax_range(out["s"]), dtype=np.float64)
+        z_fixed = fixed_eval_skills()
+        traces = rollout_skills(args, env, pi, norm, torch.from_numpy(z_fixed), low, high, rng, chunk)
+    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out)
+    result = metrics.evaluate_run(out, seed=args.seed)
+    result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
+                  low_bias_ranges="fixed" if fixed else "min-max of S_T",
+                  coverage=metrics.coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
+    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    plot_traces(traces, z_fixed, out["s"], out["z"], env.loc_range, result,
+                os.path.join(run_dir, "traces.png"), f"{os.path.basename(run_dir)}  epoch {epoch}")
+    return result
+
+
+def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
+    two_d = traces.shape[-1] == 2
+    for tr, c in zip(traces, skill_colors(z_fixed)):
+        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+        axes[0].plot(xs, ys, color=c, lw=1.2)
+        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
+    axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
+                      fontsize=9)
+    if two_d:
+        axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+    else:
+        axes[1].scatter(z_finals[:, 0], finals[:, 0], c=skill_colors(z_finals), s=3)
+        axes[1].set(xlabel="z_1", ylabel="x_T")
+    p, lb = result["paper"], result["low_bias"]
+    axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
+                      f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
+                      fontsize=9)
+    for ax in axes:
+        if loc_range is not None:
+            ax.set_xlim(*loc_range[0])
+            ax.set_ylim(*loc_range[1])
+        if two_d:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------------
+def main(args: Args):
+    args = resolve_args(args)
+    try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
+        env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
+    except ValueError as e:
+        fail(str(e))
+    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    if os.path.exists(run_dir):
+        env.close()
+        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "args.json"), "w") as f:
+        json.dump(vars(args), f, indent=1)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    env.action_space.seed(args.seed)
+    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
+
+    if env.horizon % args.decoder_stride:
+        env.close()
+        fail(f"--decoder-stride {args.decoder_stride} must divide the horizon of {env.horizon} (macro) steps")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))
+    norm = ObsNormalizer(*stats)
+    n_loc = len(env.loc_dims)
+    pi_dim, dec_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
+    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
+    decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
+    optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
+
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
+    bar = tqdm(range(args.epochs), desc="valor", mininterval=1.0, disable=None)
+    t0, result, info = time.time(), None, {}
+    for epoch in bar:
+        states, z, xs, alive = collect(args, env, pi, norm, low, high)
+        if args.obs_norm == "ema":
+            norm.update(states, args.ema_rate)
+        pi_obs, dec_obs = views(args, env, norm, states)
+        batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
+        for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
+            loss, info = valor_losses(args, pi, decoder, batch)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        done_epochs = epoch + 1
+        if done_epochs % 10 == 0 or done_epochs == args.epochs:
+            sps = done_epochs * steps_per_epoch / (time.time() - t0)
+            info["charts/SPS"] = sps
+            for k, v in info.items():
+                writer.add_scalar(k, v, done_epochs)
+            bar.set_postfix(reward=f"{info['charts/reward']:.2f}", sps=f"{sps:.0f}", refresh=False)
+        if done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs:
+            atomic_save({"algo": "valor", "args": vars(args), "epoch": done_epochs,
+                         "model": {"pi": pi.state_dict(), "decoder": decoder.state_dict(), "obs_norm": norm.state_dict()},
+                         "optimizer": optimizer.state_dict()}, os.path.join(run_dir, "checkpoint.pt"))
+        if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
+            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs)
+            for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
+                         ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
+                         ("I_Z_S_low_bias", result["low_bias"]["mi"])):
+                writer.add_scalar(f"metrics/{k}", v, done_epochs)
+    writer.close()
+    bar.close()
+    env.close()
+    p, lb = result["paper"], result["low_bias"]
+    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
+          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
+          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  {time.time() - t0:.0f}s")
+    return run_dir
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
