@@ -20,6 +20,8 @@ The module is kept small because it is copied along with any single script.
 from __future__ import annotations
 
 import json
+import logging
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -165,12 +167,19 @@ def load_linearizer(path: str, env_name: str | None = None):
     """
     import torch
 
+    if not os.path.isfile(path):
+        raise ValueError(f"{path} is not a linearizer checkpoint (no such file)")
     extra = {"meta.json": ""}
+    log = logging.getLogger("torch.export")  # it logs a traceback before falling back to another format
+    level = log.level
+    log.setLevel(logging.CRITICAL)
     try:
         policy = torch.export.load(path, extra_files=extra).module()
         meta = json.loads(extra["meta.json"])
-    except Exception as e:  # a missing, truncated or foreign file
+    except Exception as e:  # a truncated or foreign file
         raise ValueError(f"{path} is not a linearizer checkpoint ({type(e).__name__})") from None
+    finally:
+        log.setLevel(level)
     if env_name is not None and meta.get("env") != env_name:
         raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
     return policy, meta

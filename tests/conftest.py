@@ -25,3 +25,17 @@ def run(script, *args, cwd, check=True):
 @pytest.fixture
 def repo():
     return REPO
+
+
+# A linearizer run of 2 epochs x 4 SAC steps (linearizer_sac.py), shared by the linearizer and baseline tests.
+TINY_LIN = ["--epochs", "2", "--trajectories", "2", "--hidden", "32", "--eval-trajectories", "6",
+            "--norm-trajectories", "2", "--batch-size", "64", "--grad-steps", "4"]
+
+
+@pytest.fixture(scope="session")
+def tiny_linearizer(tmp_path_factory):
+    """An Ant linearizer in the paper's goal space (all 29 dims) and its no-buffer mode."""
+    d = tmp_path_factory.mktemp("lin")
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
+        "--run-dir", "r", cwd=d)
+    return d / "r"

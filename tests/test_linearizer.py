@@ -9,10 +9,8 @@ import pytest
 import torch
 
 import pointenv
-from conftest import REPO, run
+from conftest import REPO, TINY_LIN, run
 
-TINY_LIN = ["--epochs", "2", "--trajectories", "2", "--hidden", "32", "--eval-trajectories", "6",
-            "--norm-trajectories", "2", "--batch-size", "64", "--grad-steps", "4"]
 
 
 @pytest.mark.parametrize("name, obs_dim, loc", [("Ant", 29, (0, 1)), ("HalfCheetah", 18, (0,)),
@@ -45,15 +43,6 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
     # goal -e_0: target (-1, 0) while the state reaches (1, 0): distance 2, scaled by 1/sqrt(2)
     r3 = L.euclidean_reward(s2[..., :2], -goal[:, :2], macro_step=2)
     assert r3[0].tolist() == pytest.approx([-math.sqrt(2), -math.sqrt(2)])
-
-
-@pytest.fixture(scope="module")
-def tiny_linearizer(tmp_path_factory):
-    d = tmp_path_factory.mktemp("lin")
-    # the paper's goal space (all 29 dims) and its no-buffer mode
-    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
-        "--run-dir", "r", cwd=d)
-    return d / "r"
 
 
 def test_cli_end_to_end_without_buffer(tiny_linearizer):

@@ -1,0 +1,196 @@
+"""The baselines of appendix I and J: DIAYN, VALOR and DADS (baselines/)."""
+
+import json
+import math
+import shutil
+import sys
+
+import pytest
+import torch
+
+from conftest import REPO, run
+
+sys.path.insert(0, str(REPO / "baselines"))
+import dads  # noqa: E402
+import diayn  # noqa: E402
+import valor  # noqa: E402
+
+TINY = ["--epochs", "2", "--num-trajectories", "4", "--eval-trajectories", "16", "--threads", "1"]
+SAC_TINY = ["--grad-steps", "3", "--batch-size", "32"]
+
+
+def log_normal(x, mean, std):
+    return sum(-0.5 * ((xi - m) / s) ** 2 - math.log(s) - 0.5 * math.log(2 * math.pi)
+               for xi, m, s in zip(x, mean, std))
+
+
+def constant_mlp(net, value):
+    """Make an MLP output `value` whatever its input (zero last weights, bias = value)."""
+    with torch.no_grad():
+        net[-1].weight.zero_()
+        net[-1].bias.copy_(torch.as_tensor(value))
+
+
+def test_diayn_reward_for_a_known_gaussian():
+    disc = diayn.Discriminator(obs_dim=2, dim_z=2, hidden=8)
+    constant_mlp(disc.mean, [0.5, -1.0])
+    constant_mlp(disc.log_std, [math.log(0.5), math.log(2.0)])
+    z = torch.tensor([[1.0, 0.0], [0.0, -1.0]])
+    s = torch.randn(2, 2)
+    r = diayn.diayn_reward(disc, s, z, add_log_pz=True)
+    for i, zi in enumerate(z.tolist()):
+        expected = log_normal(zi, [0.5, -1.0], [0.5, 2.0]) - log_normal(zi, [0, 0], [1, 1])
+        assert r[i].item() == pytest.approx(expected, abs=1e-5)
+    r2 = diayn.diayn_reward(disc, s, z, add_log_pz=False)
+    assert r2[0].item() == pytest.approx(log_normal([1.0, 0.0], [0.5, -1.0], [0.5, 2.0]), abs=1e-5)
+
+
+def identity_dynamics(obs_dim=2, dim_z=2, hidden=8):
+    """A one-component skill dynamics whose mean is exactly z: q(ds | s, z) = N(ds_n; z, I)."""
+    dyn = dads.SkillDynamics(obs_dim, dim_z, hidden, components=1).eval()
+    with torch.no_grad():
+        for p in dyn.parameters():
+            p.zero_()
+        dyn.fc_s.bias[:dim_z] = 10.0  # keeps the ReLUs in their linear part for |z| < 10
+        dyn.fc_z.weight[:dim_z] = torch.eye(dim_z)
+        dyn.fc2.weight[:dim_z, :dim_z] = torch.eye(dim_z)
+        dyn.means.weight[:, :dim_z] = torch.eye(dim_z)
+        dyn.means.bias[:] = -10.0
+        dyn.in_norm.weight.fill_(1.0)
+    return dyn
+
+
+def test_dads_reward_closed_form_for_a_unit_variance_single_component_model():
+    dyn = identity_dynamics()
+    s = torch.randn(3, 2)
+    z = torch.tensor([[0.3, -0.2], [1.0, 1.0], [-2.0, 0.5]])
+    ds = torch.tensor([[0.3, -0.2], [0.0, 0.0], [1.0, -1.0]])
+    ds_n = ds / math.sqrt(1 + 1e-5)  # BatchNorm in eval mode with running mean 0, var 1
+    torch.manual_seed(0)
+    r = dads.dads_reward(dyn, s, z, ds, num_alt=5)
+    torch.manual_seed(0)
+    z_alt = torch.randn(5, 2)
+    for i in range(3):
+        lq = log_normal(ds_n[i].tolist(), z[i].tolist(), [1, 1])
+        diffs = [log_normal(ds_n[i].tolist(), zl.tolist(), [1, 1]) - lq for zl in z_alt]
+        expected = math.log(6) - math.log(1 + sum(math.exp(d) for d in diffs))
+        assert r[i].item() == pytest.approx(expected, abs=1e-4)
+    assert float(r.max()) <= math.log(6)  # bounded by log(L + 1)
+    assert not dyn.training  # evaluated with the running statistics
+
+
+def test_mixture_log_prob_matches_torch():
+    logits, means, x = torch.randn(5, 4), torch.randn(5, 4, 3), torch.randn(5, 3)
+    mix = torch.distributions.MixtureSameFamily(
+        torch.distributions.Categorical(logits=logits),
+        torch.distributions.Independent(torch.distributions.Normal(means, torch.ones_like(means)), 1))
+    torch.testing.assert_close(dads.mixture_log_prob(logits, means, x), mix.log_prob(x))
+
+
+def test_valor_reward_is_the_decoder_log_likelihood_and_vpg_has_its_gradient():
+    torch.manual_seed(0)
+    pi = valor.BetaPolicy(2, 2, 2, 8)
+    dec = valor.TrajectoryEncoder(2, 2, 8, init_std=0.1, mean_scale=1.0)
+    constant_mlp(dec.mean, [0.5, -0.5])
+    constant_mlp(dec.log_std, [0.0, 0.0])
+    z = torch.tensor([[0.5, -0.5], [1.5, 0.5]])
+    batch = {"obs": torch.randn(2, 3, 2), "x": torch.rand(2, 3, 2) * 0.8 + 0.1, "z": z,
+             "alive": torch.ones(2, 3), "dec_in": torch.randn(2, 4, 2)}
+    args = valor.Args(alpha=0.0, baseline=True)
+    loss, info = valor.valor_losses(args, pi, dec, batch)
+    ret = [log_normal(zi, [0.5, -0.5], [1, 1]) for zi in z.tolist()]
+    assert info["charts/reward"] == pytest.approx(sum(ret) / 2, abs=1e-5)
+    # the policy part is -mean_i (sum_t log pi) (R_i - mean R): with two trajectories, +-(R_0 - R_1) / 2
+    a, b = pi(batch["obs"], z.unsqueeze(1).expand(-1, 3, -1)).chunk(2, -1)
+    log_pi = torch.distributions.Beta(a, b).log_prob(batch["x"]).sum((1, 2))
+    adv = torch.tensor(ret) - sum(ret) / 2
+    expected = -(log_pi * adv).mean() - sum(ret) / 2
+    assert loss.item() == pytest.approx(expected.item(), abs=1e-4)
+
+
+def steps(opt_state):
+    return {int(s["step"]) for s in opt_state["state"].values()}
+
+
+def check_run_dir(r, algo):
+    for f in ("args.json", "checkpoint.pt", "metrics.json", "eval_samples.npz", "traces.png"):
+        assert (r / f).stat().st_size > 0, f
+    assert any(p.name.startswith("events.out.tfevents") for p in r.iterdir())
+    m = json.loads((r / "metrics.json").read_text())
+    assert m["paper"]["n"] == 16 and m["low_bias"]["n"] == 20000 and m["epoch"] == 2
+    ckpt = torch.load(r / "checkpoint.pt", weights_only=True)
+    assert ckpt["algo"] == algo and ckpt["epoch"] == 2
+    return ckpt
+
+
+def test_diayn_cli_reaches_every_optimizer_step(tmp_path):
+    run("baselines/diayn.py", *TINY, *SAC_TINY, "--autotune", "--run-dir", "r", cwd=tmp_path)
+    ckpt = check_run_dir(tmp_path / "r", "diayn")
+    for name in ("q", "pi", "disc", "alpha"):  # 2 epochs x 3 steps each
+        assert steps(ckpt["optimizer"][name]) == {6}, name
+    assert float(ckpt["model"]["log_alpha"]) != pytest.approx(math.log(0.1))  # --autotune moved alpha
+
+
+def test_dads_cli_reaches_every_optimizer_step(tmp_path):
+    run("baselines/dads.py", *TINY, *SAC_TINY, "--dynamics-steps", "2", "--num-prior-samples", "7",
+        "--run-dir", "r", cwd=tmp_path)
+    ckpt = check_run_dir(tmp_path / "r", "dads")
+    for name, n in (("q", 6), ("pi", 6), ("alpha", 6), ("dynamics", 4)):
+        assert steps(ckpt["optimizer"][name]) == {n}, name
+    assert int(ckpt["model"]["dynamics"]["in_norm.num_batches_tracked"]) == 4  # BatchNorm trained only there
+
+
+def test_valor_cli_reaches_every_optimizer_step(tmp_path):
+    run("baselines/valor.py", *TINY, "--run-dir", "r", cwd=tmp_path)
+    ckpt = check_run_dir(tmp_path / "r", "valor")
+    n_params = sum(len(ckpt["model"][k]) for k in ("pi", "decoder"))
+    assert len(ckpt["optimizer"]["state"]) == n_params and steps(ckpt["optimizer"]) == {8}  # 2 x 4 VPG steps
+
+
+@pytest.mark.parametrize("script", ["diayn", "dads", "valor"])
+def test_runs_when_copied_alone(tmp_path, script):
+    shutil.copy(REPO / "baselines" / f"{script}.py", tmp_path / f"{script}.py")
+    for f in ("pointenv.py", "metrics.py"):
+        shutil.copy(REPO / f, tmp_path / f)
+    run(f"{script}.py", *TINY, *([] if script == "valor" else SAC_TINY), cwd=tmp_path)
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert (run_dir / "metrics.json").exists() and run_dir.name.startswith(f"PointEnv__{script}__1__")
+
+
+@pytest.mark.parametrize("script", ["diayn", "dads", "valor"])
+@pytest.mark.parametrize("args, message", [
+    (["--env", "Nope"], "unknown env 'Nope'"),
+    (["--env", "Ant"], "pass --linearizer"),
+    (["--env", "Ant", "--linearizer", "missing.pt2"], "not a linearizer checkpoint"),
+    (["--xyo"], "--xyo hides x-y"),
+    (["--run-dir", "exists"], "exists"),
+    (["--lr", "-1"], "--lr"),
+])
+def test_bad_input_is_a_one_line_error(tmp_path, script, args, message):
+    (tmp_path / "exists").mkdir()
+    proc = run(f"baselines/{script}.py", *TINY, *args, cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exists"]  # no run directory was created
+
+
+def test_same_seed_same_numbers(tmp_path):
+    for d in ("a", "b"):
+        run("baselines/dads.py", *TINY, *SAC_TINY, "--dynamics-steps", "2", "--num-prior-samples", "7",
+            "--run-dir", d, cwd=tmp_path)
+    ma, mb = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("a", "b"))
+    assert ma["paper"] == mb["paper"] and ma["low_bias"] == mb["low_bias"]
+
+
+@pytest.mark.parametrize("script, extra", [("diayn", ["--xyo"]), ("dads", []), ("valor", ["--xyo"])])
+def test_l_variant_on_the_tiny_linearizer(tiny_linearizer, tmp_path, script, extra):
+    """'-L' (and '-XYO'): the baseline acts with 29-d goals on the linearized Ant, 20 macro steps."""
+    lin = str(tiny_linearizer / "linearizer.pt2")
+    run(f"baselines/{script}.py", *TINY, *([] if script == "valor" else SAC_TINY), "--env", "Ant",
+        "--linearizer", lin, *extra, "--run-dir", "r", cwd=tmp_path)
+    r = tmp_path / "r"
+    m = json.loads((r / "metrics.json").read_text())
+    assert m["env"] == "Ant" and m["low_bias_ranges"] == "min-max of S_T" and m["paper"]["n"] == 16
+    ckpt = torch.load(r / "checkpoint.pt", weights_only=True)
+    assert ckpt["args"]["hidden"] == 64 and ckpt["args"]["obs_norm"] == "ema"  # the small MuJoCo preset
+    first = next(v for k, v in ckpt["model"]["pi"].items() if k.endswith("weight"))
+    assert first.shape[1] == (27 if extra else 29) + 2  # the policy's input: state (x-y hidden with --xyo) and z
