@@ -366,7 +366,7 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
         out["s_low_range"] = np.array(env.loc_range if fixed else metrics.minmax_range(out["s"]), dtype=np.float64)
         z_fixed = fixed_eval_skills()
         traces = rollout_skills(args, env, pi, norm, torch.from_numpy(z_fixed), low, high, rng, chunk)
-    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out)
+    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out, z_fixed=z_fixed, traces=traces)  # traces: figures
     result = metrics.evaluate_run(out, seed=args.seed)
     result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
                   low_bias_ranges="fixed" if fixed else "min-max of S_T",

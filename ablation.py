@@ -1,0 +1,375 @@
+"""Reproduce the paper's grids with one command each: many runs of the repo's scripts, one figure.
+
+  python ablation.py ibol        # appendix J, figure 8: IBOL on PointEnv, beta x lambda, plus the no-u row
+  python ablation.py baselines   # appendix J, figure 9: DIAYN, DADS, VALOR x alpha {1e1, 1e-1, 1e-3}, auto
+  python ablation.py compare     # appendix E, F, I.6: IBOL and the baselines at equal budgets, over seeds
+  python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
+
+Each grid expands into runs of ibol.py, baselines/*.py or linearizer_sac.py with the flags of the paper's
+figure, written to OUT/NAME (default runs/ablation/GRID/NAME). Runs go to --workers local processes (one
+torch thread each), or with --ray ADDRESS to an existing Ray cluster (`ray` is imported only then; the
+run directories come back as tarballs). A run whose directory already holds its final metrics.json is
+skipped, so an interrupted grid resumes where it stopped; an unfinished directory is moved aside to
+NAME.interrupted-TIME and its run starts again. When the runs are done, the grid's figure is composed
+from their outputs (`eval_samples.npz`, `metrics.json`), and `--compose-only` redraws it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import metrics
+
+REPO = os.path.dirname(os.path.abspath(__file__))
+
+
+@dataclass
+class Run:
+    name: str  # the run directory's name inside the grid's output directory
+    script: str  # relative to the repo
+    args: list[str]
+    epochs: int  # passed explicitly, so that a finished run can be recognized
+    row: str = ""  # where the run sits in the composed figure
+    col: str = ""
+    group: str = ""  # compare: the method; coverage: the reward and l
+    extra: dict = field(default_factory=dict)
+
+    def command(self, run_dir: str, threads: int, extra=()) -> list[str]:
+        return [self.script, *self.args, *extra, "--epochs", str(self.epochs), "--threads", str(threads),
+                "--run-dir", run_dir]
+
+
+# ----------------------------------------------------------------------------------------------------
+# grids
+def fmt(x: float) -> str:
+    return "0" if x == 0 else f"{x:g}"
+
+
+def ibol_grid(seeds, epochs=None):
+    """Figure 8: rows lambda in {1.5, 0.45, 0.15} and the no-u row, columns beta in {2.25e-1, 2.25e-3, 0}."""
+    epochs = epochs or 1000
+    runs = []
+    for seed in seeds:
+        for beta in (2.25e-1, 2.25e-3, 0.0):
+            for lam in (1.5, 0.45, 0.15):
+                runs.append(Run(f"ibol_beta{fmt(beta)}_lam{fmt(lam)}_s{seed}", "ibol.py",
+                                ["--env", "PointEnv", "--beta", str(beta), "--lam", str(lam), "--seed", str(seed)],
+                                epochs, row=f"lambda = {fmt(lam)}", col=f"beta = {fmt(beta)}"))
+            runs.append(Run(f"ibol_beta{fmt(beta)}_no-u_s{seed}", "ibol.py",
+                            ["--env", "PointEnv", "--beta", str(beta), "--no-u", "--seed", str(seed)],
+                            epochs, row="no u (LSTM pi_s)", col=f"beta = {fmt(beta)}"))
+    return runs
+
+
+BASELINE_EPOCHS = {"diayn": 500, "dads": 500, "valor": 2000}  # the scripts' PointEnv defaults
+
+
+def baselines_grid(seeds, epochs=None):
+    """Figure 9: rows DIAYN, DADS, VALOR; columns alpha in {1e1, 1e-1, 1e-3} (fixed) and automatic."""
+    runs = []
+    for seed in seeds:
+        for algo in ("diayn", "dads", "valor"):
+            n = epochs or BASELINE_EPOCHS[algo]
+            for alpha in (10.0, 0.1, 0.001):
+                fixed = ["--no-autotune"] if algo == "dads" else []  # DADS tunes alpha by default
+                runs.append(Run(f"{algo}_alpha{fmt(alpha)}_s{seed}", f"baselines/{algo}.py",
+                                ["--env", "PointEnv", "--alpha", str(alpha), *fixed, "--seed", str(seed)],
+                                n, row=algo.upper(), col=f"alpha = {fmt(alpha)}"))
+            if algo != "valor":  # VALOR is trained by VPG: no automatic entropy (appendix J)
+                runs.append(Run(f"{algo}_alpha-auto_s{seed}", f"baselines/{algo}.py",
+                                ["--env", "PointEnv", "--autotune", "--alpha", "0.1", "--seed", str(seed)],
+                                n, row=algo.upper(), col="alpha auto (init 0.1)"))
+    return runs
+
+
+def compare_grid(seeds, epochs=None):
+    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default 500) and hence
+    the same env steps (64 trajectories x 50 steps per epoch)."""
+    epochs = epochs or 500
+    scripts = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py",
+               "DADS": "baselines/dads.py"}
+    return [Run(f"{method.lower()}_s{seed}", script, ["--env", "PointEnv", "--seed", str(seed)], epochs,
+                group=method) for seed in seeds for method, script in scripts.items()]
+
+
+def coverage_grid(seeds, epochs=None, env="Ant"):
+    """Figure 6: linearizer coverage for the inner-product and Euclidean rewards and l in {1, 10, 100}."""
+    runs = []
+    for seed in seeds:
+        for reward in ("inner", "euclidean"):
+            for l in (1, 10, 100):
+                runs.append(Run(f"lin_{reward}_l{l}_s{seed}", "linearizer_sac.py",
+                                ["--env", env, "--reward", reward, "--macro-step", str(l), "--seed", str(seed)],
+                                epochs or 800, group=f"{reward}\nl = {l}"))
+    return runs
+
+
+GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
+         "coverage": (coverage_grid, (1, 2, 3, 4))}
+
+
+# ----------------------------------------------------------------------------------------------------
+# running
+def is_finished(run_dir: str, epochs: int) -> bool:
+    """A run is finished when its metrics.json is that of the last epoch."""
+    try:
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return json.load(f).get("epoch") == epochs
+    except (OSError, ValueError):
+        return False
+
+
+def pending(runs, out: str):
+    """The runs still to do; unfinished directories are moved aside (never deleted, never overwritten)."""
+    todo = []
+    for r in runs:
+        d = os.path.join(out, r.name)
+        if is_finished(d, r.epochs):
+            continue
+        if os.path.exists(d):
+            os.replace(d, f"{d}.interrupted-{int(time.time())}")
+        todo.append(r)
+    return todo
+
+
+def run_one_local(run: Run, out: str, threads: int, extra) -> tuple[str, int, float]:
+    t0 = time.time()
+    cmd = run.command(os.path.join(out, run.name), threads, extra)
+    with open(os.path.join(out, f"{run.name}.log"), "w") as log:
+        proc = subprocess.run([sys.executable, os.path.join(REPO, cmd[0]), *cmd[1:]], stdout=log, stderr=log,
+                              cwd=REPO)
+    return run.name, proc.returncode, time.time() - t0
+
+
+def run_local(runs, out: str, workers: int, threads: int, extra=()):
+    with ThreadPoolExecutor(workers) as pool:  # each thread waits on one subprocess
+        for name, rc, secs in pool.map(lambda r: run_one_local(r, out, threads, extra), runs):
+            print(f"  {name}: {'done' if rc == 0 else f'FAILED (exit {rc}, see {name}.log)'} in {secs:.0f} s",
+                  flush=True)
+
+
+def _ray_task(cmd: list[str], name: str) -> tuple[int, bytes, str]:
+    """On a Ray worker: run the script in a scratch directory and return the run directory as a tarball."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = os.path.join(tmp, name)
+        proc = subprocess.run([sys.executable, cmd[0], *cmd[1:-1], run_dir], capture_output=True, text=True)
+        buf = io.BytesIO()
+        if os.path.isdir(run_dir):
+            with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+                tar.add(run_dir, arcname=name)
+        return proc.returncode, buf.getvalue(), proc.stdout[-2000:] + proc.stderr[-2000:]
+
+
+def run_ray(runs, out: str, address: str, threads: int, extra=()):
+    """Send the runs to a Ray cluster (the repo travels as the job's working_dir) and unpack their
+    directories into `out`."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(address=address, runtime_env={"working_dir": REPO, "excludes": ["runs/", ".git/"]})
+    task = ray.remote(num_cpus=threads)(_ray_task)
+    futures = {task.remote(r.command("RUN_DIR", threads, extra), r.name): r for r in runs}
+    for ref in futures:
+        rc, tarball, log = ray.get(ref)
+        r = futures[ref]
+        with open(os.path.join(out, f"{r.name}.log"), "w") as f:
+            f.write(log)
+        if tarball:
+            with tarfile.open(fileobj=io.BytesIO(tarball), mode="r:gz") as tar:
+                tar.extractall(out, filter="data")
+        print(f"  {r.name}: {'done' if rc == 0 else f'FAILED (exit {rc}, see {r.name}.log)'} (ray)", flush=True)
+
+
+# ----------------------------------------------------------------------------------------------------
+# composing the figures
+def skill_colors(z: np.ndarray) -> np.ndarray:
+    """The colours of the scripts' traces figures: hue from the angle of z, saturation from its radius."""
+    from matplotlib.colors import hsv_to_rgb
+
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
+    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
+
+
+def load_run(run_dir: str):
+    """(eval samples, metrics) of a finished run, or None."""
+    try:
+        with np.load(os.path.join(run_dir, "eval_samples.npz")) as f:
+            samples = {k: f[k] for k in f.files}
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return samples, json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def compose_traces(runs, out: str, title: str, path: str):
+    """A grid of x-y traces laid out like the paper's figure: one panel per (row, column)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, cols = list(dict.fromkeys(r.row for r in runs)), list(dict.fromkeys(r.col for r in runs))
+    fig, axes = plt.subplots(len(rows), len(cols), figsize=(3 * len(cols), 3 * len(rows)), squeeze=False)
+    for ax in axes.flat:
+        ax.set_axis_off()
+    for r in runs:
+        ax = axes[rows.index(r.row), cols.index(r.col)]
+        ax.set_axis_on()
+        loaded = load_run(os.path.join(out, r.name))
+        if loaded is None or "traces" not in loaded[0]:
+            ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
+            continue
+        samples, m = loaded
+        for tr, c in zip(samples["traces"], skill_colors(samples["z_fixed"])):
+            ax.plot(tr[:, 0], tr[:, 1], color=c, lw=0.9)
+            ax.plot(tr[-1, 0], tr[-1, 1], "o", color=c, ms=2)
+        lim = samples["s_low_range"]
+        ax.set(xlim=tuple(lim[0]), ylim=tuple(lim[1]), xticks=[], yticks=[], aspect="equal")
+        ax.set_title(f"low-bias I {m['low_bias']['mi']:.2f}", fontsize=8)
+    for i, row in enumerate(rows):
+        axes[i, 0].set_ylabel(row, fontsize=9)
+    for j, col in enumerate(cols):
+        axes[0, j].set_title(f"{col}\n{axes[0, j].get_title()}", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def compose_compare(runs, out: str, path_prefix: str):
+    """Appendix I.6: metrics with ranges pooled over all runs, the appendix F bin sweep, and a table of
+    mean and standard deviation over seeds per method (chance levels included)."""
+    done = [r for r in runs if load_run(os.path.join(out, r.name)) is not None]
+    if not done:
+        return None
+    results = metrics.main([*(os.path.join(out, r.name) for r in done), "--out", f"{path_prefix}_vs_bins.png",
+                            "--json", f"{path_prefix}_pooled.json"])
+    keys = [("I(Z;S_T)", "paper", "mi"), ("chance", "paper", "chance.mi"), ("SEPIN@1", "paper", "sepin@1"),
+            ("chance", "paper", "chance.sepin@1"), ("WSEPIN", "paper", "wsepin"), ("chance", "paper", "chance.wsepin"),
+            ("low-bias I", "low_bias", "mi"), ("chance", "low_bias", "chance.mi")]
+
+    def get(res, part, key):
+        v = res[part]
+        for k in key.split("."):
+            v = v[k]
+        return v
+
+    lines = ["| method | seeds | " + " | ".join(k[0] for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+    for method in dict.fromkeys(r.group for r in done):
+        rs = [results[r.name] for r in done if r.group == method]
+        cells = []
+        for _, part, key in keys:
+            v = np.array([get(x, part, key) for x in rs], dtype=float)
+            cells.append(f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}")
+        lines.append(f"| {method} | {len(rs)} | " + " | ".join(cells) + " |")
+    table = "\n".join(lines)
+    with open(f"{path_prefix}_table.md", "w") as f:
+        f.write(f"Ranges pooled over the {len(done)} runs (appendix I.6); paper protocol B = {metrics.PAPER_BINS}, "
+                f"low-bias B = {metrics.LOW_BIAS_BINS}; nats; mean ± std over seeds; chance = z permuted.\n\n"
+                f"{table}\n")
+    print(table)
+    return f"{path_prefix}_table.md"
+
+
+def compose_coverage(runs, out: str, path: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = list(dict.fromkeys(r.group for r in runs))
+    data = {g: [] for g in groups}
+    random = []
+    for r in runs:
+        try:
+            with open(os.path.join(out, r.name, "metrics.json")) as f:
+                m = json.load(f)
+        except (OSError, ValueError):
+            continue
+        data[r.group].append(m["coverage"])
+        random.append(m["coverage_random"])
+    if not any(data.values()):
+        return None
+    fig, ax = plt.subplots(figsize=(1.4 * len(groups) + 2, 4))
+    ax.boxplot([data[g] for g in groups] + [random], tick_labels=groups + ["random\nactions"])
+    ax.set(ylabel="occupied cells of 32 x 32", title="linearizer state coverage (appendix H, figure 6)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def compose(grid: str, runs, out: str):
+    prefix = os.path.join(out, grid)
+    if grid == "ibol":
+        return compose_traces(runs, out, "IBOL on PointEnv (appendix J, figure 8)", f"{prefix}_traces.png")
+    if grid == "baselines":
+        return compose_traces(runs, out, "baselines on PointEnv (appendix J, figure 9)", f"{prefix}_traces.png")
+    if grid == "compare":
+        return compose_compare(runs, out, prefix)
+    return compose_coverage(runs, out, f"{prefix}_coverage.png")
+
+
+# ----------------------------------------------------------------------------------------------------
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("grid", choices=list(GRIDS), help="which figure to reproduce")
+    p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: 1; compare 1 2 3; coverage 1-4)")
+    p.add_argument("--epochs", type=int, default=None,
+                   help="epochs of every run (default: ibol 1000, baselines the scripts' defaults, compare 500, "
+                        "coverage 800)")
+    p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
+    p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    p.add_argument("--ray", default=None, metavar="ADDRESS", help="send the runs to this Ray cluster ('auto', host:port)")
+    p.add_argument("--extra", default="", help="more flags for every run, e.g. \"--eval-trajectories 200\"")
+    p.add_argument("--compose-only", action="store_true", help="only redraw the figure from finished runs")
+    p.add_argument("--dry-run", action="store_true", help="print the commands and exit")
+    a = p.parse_args(argv)
+    if (a.epochs is not None and a.epochs < 1) or a.workers < 1 or a.threads < 1:
+        p.error("--epochs, --workers and --threads must be >= 1")
+    make, default_seeds = GRIDS[a.grid]
+    runs = make(a.seeds or default_seeds, a.epochs)
+    out = a.out or os.path.join("runs", "ablation", a.grid)
+    if a.dry_run:
+        for r in runs:
+            print(" ".join(["python", *r.command(os.path.join(out, r.name), a.threads, a.extra.split())]))
+        return runs
+    os.makedirs(out, exist_ok=True)
+    if not a.compose_only:
+        todo = pending(runs, out)
+        print(f"{a.grid}: {len(runs)} runs, {len(runs) - len(todo)} already finished, {len(todo)} to run "
+              f"({'ray ' + a.ray if a.ray else f'{a.workers} local workers'}) -> {out}", flush=True)
+        t0 = time.time()
+        if todo and a.ray:
+            run_ray(todo, os.path.abspath(out), a.ray, a.threads, a.extra.split())
+        elif todo:
+            run_local(todo, os.path.abspath(out), a.workers, a.threads, a.extra.split())
+        print(f"{a.grid}: runs took {time.time() - t0:.0f} s", flush=True)
+        failed = [r.name for r in runs if not is_finished(os.path.join(out, r.name), r.epochs)]
+        if failed:
+            print(f"ablation.py: {len(failed)} runs did not finish: {', '.join(failed)}", file=sys.stderr)
+    path = compose(a.grid, runs, out)
+    print(f"composed {path}" if path else "nothing to compose yet")
+    return runs
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""The grid runner (ablation.py): expansion, the resume rule, the composed figures, local and Ray runs."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import ablation
+from conftest import run
+
+TINY = ["--epochs", "1", "--seeds", "1", "--workers", "2",
+        "--extra", "--num-trajectories 4 --eval-trajectories 16"]
+
+
+def test_ibol_grid_is_figure_8():
+    runs = ablation.ibol_grid((1,))
+    assert len(runs) == 12 and {r.script for r in runs} == {"ibol.py"}
+    cells = {(r.row, r.col): r.args for r in runs}
+    assert cells[("lambda = 1.5", "beta = 0.225")] == ["--env", "PointEnv", "--beta", "0.225", "--lam", "1.5",
+                                                       "--seed", "1"]
+    assert cells[("no u (LSTM pi_s)", "beta = 0")][:5] == ["--env", "PointEnv", "--beta", "0.0", "--no-u"]
+    assert {r.col for r in runs} == {"beta = 0.225", "beta = 0.00225", "beta = 0"}
+    assert runs[0].command("d", 1)[-6:] == ["--epochs", "1000", "--threads", "1", "--run-dir", "d"]
+
+
+def test_baselines_grid_is_figure_9():
+    runs = {r.name: r for r in ablation.baselines_grid((2,))}
+    assert len(runs) == 11  # DIAYN and DADS x 4, VALOR x 3 (no automatic entropy for VPG)
+    assert runs["dads_alpha10_s2"].args == ["--env", "PointEnv", "--alpha", "10.0", "--no-autotune", "--seed", "2"]
+    assert runs["diayn_alpha0.001_s2"].args == ["--env", "PointEnv", "--alpha", "0.001", "--seed", "2"]
+    assert "--autotune" in runs["diayn_alpha-auto_s2"].args and "valor_alpha-auto_s2" not in runs
+    assert runs["valor_alpha0.1_s2"].epochs == 2000 and runs["dads_alpha0.1_s2"].epochs == 500
+
+
+def test_compare_and_coverage_grids():
+    runs = ablation.compare_grid((1, 2, 3))
+    assert len(runs) == 12 and {r.epochs for r in runs} == {500}
+    assert {r.group for r in runs} == {"IBOL", "DIAYN", "VALOR", "DADS"}
+    cov = ablation.coverage_grid((1,))
+    assert sorted((r.args[3], r.args[5]) for r in cov) == sorted(
+        (rw, l) for rw in ("inner", "euclidean") for l in ("1", "10", "100"))
+
+
+def fake_run(d, epoch, seed=0):
+    """A run directory with the files the composer reads."""
+    os.makedirs(d)
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(50, 2))
+    np.savez(os.path.join(d, "eval_samples.npz"), z=z, s=z * 0.5, z_low=z, s_low=z * 0.5,
+             s_low_range=np.array([[-5.05, 5.05], [-5.05, 5.05]]), z_fixed=z[:3],
+             traces=np.cumsum(rng.normal(size=(3, 51, 2)) * 0.1, 1))
+    with open(os.path.join(d, "metrics.json"), "w") as f:
+        json.dump({"epoch": epoch, "low_bias": {"mi": 1.25}, "coverage": 100 + seed, "coverage_random": 50}, f)
+
+
+def test_resume_rule_skips_finished_and_moves_unfinished_aside(tmp_path):
+    runs = ablation.compare_grid((1,), epochs=7)
+    fake_run(tmp_path / runs[0].name, epoch=7)  # finished
+    fake_run(tmp_path / runs[1].name, epoch=3)  # interrupted after an intermediate evaluation
+    os.makedirs(tmp_path / runs[2].name)  # interrupted before any evaluation
+    todo = ablation.pending(runs, str(tmp_path))
+    assert [r.name for r in todo] == [r.name for r in runs[1:]]
+    assert (tmp_path / runs[0].name / "metrics.json").exists()
+    moved = sorted(p.name for p in tmp_path.iterdir() if ".interrupted-" in p.name)
+    assert [m.split(".interrupted-")[0] for m in moved] == sorted([runs[1].name, runs[2].name])
+
+
+def test_trace_composer_on_fabricated_runs(tmp_path):
+    runs = ablation.ibol_grid((1,), epochs=5)
+    for i, r in enumerate(runs[:5]):
+        fake_run(tmp_path / r.name, epoch=5, seed=i)
+    path = ablation.compose("ibol", runs, str(tmp_path))
+    assert path.endswith("ibol_traces.png") and os.path.getsize(path) > 10_000
+
+
+def test_compare_composer_table_has_mean_and_std_over_seeds(tmp_path):
+    runs = ablation.compare_grid((1, 2), epochs=5)
+    for i, r in enumerate(runs):
+        fake_run(tmp_path / r.name, epoch=5, seed=i)
+    ablation.compose("compare", runs, str(tmp_path))
+    table = (tmp_path / "compare_table.md").read_text()
+    assert "| IBOL | 2 |" in table and "±" in table and (tmp_path / "compare_vs_bins.png").exists()
+    pooled = json.loads((tmp_path / "compare_pooled.json").read_text())
+    assert set(pooled) == {r.name for r in runs}
+
+
+def test_interrupted_grid_reruns_only_the_unfinished_runs(tmp_path):
+    out = tmp_path / "g"
+    proc = run("ablation.py", "compare", *TINY, "--out", out, cwd=tmp_path)
+    assert "4 to run" in proc.stdout and "composed" in proc.stdout
+    names = ["ibol_s1", "diayn_s1", "valor_s1", "dads_s1"]
+    assert all(ablation.is_finished(str(out / n), 1) for n in names)
+    before = {n: os.path.getmtime(out / n / "metrics.json") for n in names}
+    os.remove(out / "valor_s1" / "metrics.json")  # as if killed before its evaluation
+    proc = run("ablation.py", "compare", *TINY, "--out", out, cwd=tmp_path)
+    assert "3 already finished, 1 to run" in proc.stdout and "valor_s1: done" in proc.stdout
+    assert all(os.path.getmtime(out / n / "metrics.json") == before[n] for n in names if n != "valor_s1")
+    assert ablation.is_finished(str(out / "valor_s1"), 1)
+    assert len(list(out.glob("valor_s1.interrupted-*"))) == 1
+
+
+def test_ray_path_gives_the_same_run_directories(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"working_dir": ablation.REPO,
+                                                                "excludes": ["runs/", ".git/"]})
+    try:
+        ablation.main(["compare", *TINY[:4], "--extra", TINY[-1], "--out", str(tmp_path / "r"), "--ray", "auto"])
+    finally:
+        ray.shutdown()
+    for n in ("ibol_s1", "diayn_s1", "valor_s1", "dads_s1"):
+        assert ablation.is_finished(str(tmp_path / "r" / n), 1), n
+        assert {"args.json", "checkpoint.pt", "eval_samples.npz", "metrics.json", "traces.png"} <= set(
+            os.listdir(tmp_path / "r" / n))
