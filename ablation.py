@@ -195,15 +195,6 @@ def run_ray(runs, out: str, address: str, threads: int, extra=()):
 
 # ----------------------------------------------------------------------------------------------------
 # composing the figures
-def skill_colors(z: np.ndarray) -> np.ndarray:
-    """The colours of the scripts' traces figures: hue from the angle of z, saturation from its radius."""
-    from matplotlib.colors import hsv_to_rgb
-
-    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
-    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
-    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
-
-
 def load_run(run_dir: str):
     """(eval samples, metrics) of a finished run, or None."""
     try:
@@ -234,7 +225,7 @@ def compose_traces(runs, out: str, title: str, path: str):
             ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
             continue
         samples, m = loaded
-        for tr, c in zip(samples["traces"], skill_colors(samples["z_fixed"])):
+        for tr, c in zip(samples["traces"], metrics.skill_colors(samples["z_fixed"])):
             ax.plot(tr[:, 0], tr[:, 1], color=c, lw=0.9)
             ax.plot(tr[-1, 0], tr[-1, 1], "o", color=c, ms=2)
         lim = samples["s_low_range"]

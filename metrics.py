@@ -17,6 +17,9 @@ B = 32, 2-d Z and S: independent data score about 4 nats, S = Z about 5.7):
   square, for z [-3, 3] per dim). Min-max ranges are blind to scale: an untrained policy whose endpoints
   span a centimetre would score like one spanning the plane.
 
+`evaluate_skills` is the evaluation every skill-discovery script runs (ibol.py and baselines/*.py), so
+their run directories are comparable: eval_samples.npz, metrics.json, traces.png.
+
 CLI: `python metrics.py RUN_DIR [RUN_DIR ...]` pools the runs' `eval_samples.npz`, prints one row per run
 and writes the metrics-against-bin-count figure of appendix F.
 """
@@ -139,6 +142,97 @@ def evaluate_run(samples: dict, paper_ranges=None, seed: int = 0) -> dict:
         "low_bias": evaluate(samples["z_low"], samples["s_low"], low_z_range,
                              [tuple(r) for r in samples["s_low_range"]], LOW_BIAS_BINS, seed),
     }
+
+
+# ----------------------------------------------------------------------------------------------------
+# the evaluation protocol every skill-discovery script shares (ibol.py, baselines/*.py)
+EVAL_N_LOW_BIAS = 20000  # the low-bias figure's sample
+
+
+def fixed_eval_skills() -> np.ndarray:
+    """The 49 skills drawn in every traces figure: the origin and 8 directions x radii 0.5..3 ([code])."""
+    angles = np.arange(8) * np.pi / 4
+    z = [(r * np.cos(a), r * np.sin(a)) for r in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0) for a in angles]
+    return np.array([(0.0, 0.0)] + z, dtype=np.float32)
+
+
+def skill_colors(z: np.ndarray) -> np.ndarray:
+    """Colour of a 2-d skill: hue from its angle, saturation from its radius (as in the paper's figures)."""
+    from matplotlib.colors import hsv_to_rgb
+
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
+    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
+
+
+def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str, title: str, **info) -> dict:
+    """Evaluate a skill policy the same way for every method: appendix I.6's metrics on n skills z from
+    the prior, the low-bias figure on EVAL_N_LOW_BIAS more, and the traces figure of the fixed skills.
+
+    rollout(z (M, d), rng, chunk) -> location paths (M, 1 + T * l, loc) of every inner step; draw_z(n) ->
+    (n, d) prior samples (the caller seeds it); loc_range: the env's fixed location range, or None (MuJoCo:
+    no range is known, the low-bias figure then uses the same n samples over their min-max range). Writes
+    eval_samples.npz, metrics.json and traces.png to run_dir; `info` goes into metrics.json.
+    """
+    fixed = loc_range is not None
+    # PointEnv resets from this generator; the linearized envs are seeded by their batch (rng None)
+    rng, chunk = (np.random.default_rng(seed + 10_000), 100_000) if fixed else (None, 256)
+    out = {}
+    for key, m in (("", n), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
+        z = draw_z(m)
+        if m:
+            out["z" + key] = z
+            out["s" + key] = rollout(z, rng, chunk)[:, -1]
+    if not fixed:
+        out["z_low"], out["s_low"] = out["z"], out["s"]
+    out["s_low_range"] = np.array(loc_range if fixed else minmax_range(out["s"]), dtype=np.float64)
+    z_fixed = fixed_eval_skills()
+    traces = rollout(z_fixed, rng, chunk)
+    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out, z_fixed=z_fixed, traces=traces)
+
+    result = evaluate_run(out, seed=seed)
+    result.update(info, low_bias_ranges="fixed" if fixed else "min-max of S_T",
+                  coverage=coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
+    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    plot_traces(traces, z_fixed, out["s"], out["z"], loc_range, result, os.path.join(run_dir, "traces.png"), title)
+    return result
+
+
+def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
+    """Left: the traces of the fixed skills; right: S_T of the prior samples, coloured by z."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5.4), layout="constrained")  # room for both titles
+    two_d = traces.shape[-1] == 2  # 1-d locations (HalfCheetah, Hopper): x against the step
+    for tr, c in zip(traces, skill_colors(z_fixed)):
+        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+        axes[0].plot(xs, ys, color=c, lw=1.2)
+        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
+    axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
+                      fontsize=9)
+    if two_d:
+        axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
+    else:
+        axes[1].scatter(z_finals[:, 0], finals[:, 0], c=skill_colors(z_finals), s=3)
+        axes[1].set(xlabel="z_1", ylabel="x_T")
+    p, lb = result["paper"], result["low_bias"]
+    axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
+                      f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
+                      fontsize=9)
+    for ax in axes:
+        if loc_range is not None:  # PointEnv: the reachable square, the same for every run
+            ax.set_xlim(*loc_range[0])
+            ax.set_ylim(*loc_range[1])
+        if two_d:
+            ax.set_aspect("equal", adjustable="box")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------------------------------

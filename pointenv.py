@@ -132,6 +132,18 @@ class PointBatch:
         pass
 
 
+def random_state_stats(env, n: int, seed: int):
+    """Per-dim mean and std of every state of n uniform-random-action trajectories of a batched env
+    (appendix I.4: the fixed normalization statistics, 10000 trajectories of length 50 on PointEnv)."""
+    rng = np.random.default_rng(seed)
+    low, high = env.action_space.low, env.action_space.high
+    states = [env.reset(n, rng)]
+    for _ in range(env.horizon):
+        states.append(env.step(rng.uniform(low, high, (n, len(low))).astype(np.float32)))
+    states = np.concatenate(states)
+    return states.mean(0), states.std(0) + 1e-8
+
+
 def make_batch_env(name: str, seed: int, linearizer: str | None = None, workers: int = 2):
     """The batched env a training script rolls out in: PointEnv, or a MuJoCo env on a linearizer.
 

@@ -126,7 +126,6 @@ PRESETS = {
 }
 PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64)
                                           for n in ("Ant", "HalfCheetah", "Hopper", "Humanoid")}}
-EVAL_N_LOW_BIAS = 20000  # the low-bias metric's sample (metrics.py)
 BETA_EPS = 1e-6
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -163,32 +162,6 @@ def atomic_save(obj, path: str):
     tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
     torch.save(obj, tmp)
     os.replace(tmp, path)
-
-
-def random_state_stats(env, n: int, seed: int):
-    """Per-dim mean and std of every state of n uniform-random-action trajectories (appendix I.4)."""
-    rng = np.random.default_rng(seed)
-    low, high = env.action_space.low, env.action_space.high
-    states = [env.reset(n, rng)]
-    for _ in range(env.horizon):
-        states.append(env.step(rng.uniform(low, high, (n, len(low))).astype(np.float32)))
-    states = np.concatenate(states)
-    return torch.as_tensor(states.mean(0)), torch.as_tensor(states.std(0) + 1e-8)
-
-
-def fixed_eval_skills() -> np.ndarray:
-    """The 49 skills of every traces figure: the origin and 8 directions x radii 0.5..3."""
-    angles = np.arange(8) * np.pi / 4
-    z = [(r * np.cos(a), r * np.sin(a)) for r in (0.5, 1.0, 1.5, 2.0, 2.5, 3.0) for a in angles]
-    return np.array([(0.0, 0.0)] + z, dtype=np.float32)
-
-
-def skill_colors(z: np.ndarray) -> np.ndarray:
-    from matplotlib.colors import hsv_to_rgb
-
-    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
-    sat = 0.15 + 0.85 * np.clip(np.linalg.norm(z[:, :2], axis=1) / 3.0, 0, 1)
-    return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
 
 
 class ObsNormalizer(nn.Module):
@@ -350,68 +323,17 @@ def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
 
 
 def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
-    """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure."""
-    fixed = env.loc_range is not None
-    rng, chunk = (np.random.default_rng(args.seed + 10_000), 100_000) if fixed else (None, 256)
+    """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
+    (metrics.evaluate_skills: the same protocol as ibol.py's)."""
+    def rollout(z, rng, chunk):
+        return rollout_skills(args, env, pi, norm, torch.from_numpy(z), low, high, rng, chunk)
+
     with torch.random.fork_rng():
         torch.manual_seed(args.seed + 10_000)
-        out = {}
-        for key, n in (("", args.eval_trajectories), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
-            z = torch.randn(n, args.dim_z)
-            if n:
-                out["z" + key] = z.numpy()
-                out["s" + key] = rollout_skills(args, env, pi, norm, z, low, high, rng, chunk)[:, -1]
-        if not fixed:
-            out["z_low"], out["s_low"] = out["z"], out["s"]
-        out["s_low_range"] = np.array(env.loc_range if fixed else metrics.minmax_range(out["s"]), dtype=np.float64)
-        z_fixed = fixed_eval_skills()
-        traces = rollout_skills(args, env, pi, norm, torch.from_numpy(z_fixed), low, high, rng, chunk)
-    np.savez(os.path.join(run_dir, "eval_samples.npz"), **out, z_fixed=z_fixed, traces=traces)  # traces: figures
-    result = metrics.evaluate_run(out, seed=args.seed)
-    result.update(epoch=epoch, policy="sample" if args.eval_sample else "mode", env=args.env,
-                  low_bias_ranges="fixed" if fixed else "min-max of S_T",
-                  coverage=metrics.coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
-    with open(os.path.join(run_dir, "metrics.json"), "w") as f:
-        json.dump(result, f, indent=1)
-    plot_traces(traces, z_fixed, out["s"], out["z"], env.loc_range, result,
-                os.path.join(run_dir, "traces.png"), f"{os.path.basename(run_dir)}  epoch {epoch}")
-    return result
-
-
-def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 5.2))
-    two_d = traces.shape[-1] == 2
-    for tr, c in zip(traces, skill_colors(z_fixed)):
-        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
-        axes[0].plot(xs, ys, color=c, lw=1.2)
-        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
-    axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
-                      fontsize=9)
-    if two_d:
-        axes[1].scatter(finals[:, 0], finals[:, 1], c=skill_colors(z_finals), s=3)
-    else:
-        axes[1].scatter(z_finals[:, 0], finals[:, 0], c=skill_colors(z_finals), s=3)
-        axes[1].set(xlabel="z_1", ylabel="x_T")
-    p, lb = result["paper"], result["low_bias"]
-    axes[1].set_title(f"S_T of {len(finals)} z ~ N(0, I): I(Z;S) {p['mi']:.2f} (chance {p['chance']['mi']:.2f}, "
-                      f"B=32)\nlow-bias I {lb['mi']:.2f} (chance {lb['chance']['mi']:.2f}, B=8, N={lb['n']})",
-                      fontsize=9)
-    for ax in axes:
-        if loc_range is not None:
-            ax.set_xlim(*loc_range[0])
-            ax.set_ylim(*loc_range[1])
-        if two_d:
-            ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+        return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
+                                       args.eval_trajectories, args.seed, run_dir,
+                                       f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
+                                       policy="sample" if args.eval_sample else "mode", env=args.env)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -436,8 +358,8 @@ def main(args: Args):
     low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
 
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    stats = (random_state_stats(env, 10_000, args.seed) if args.obs_norm == "random"
-             else (torch.zeros(obs_dim), torch.ones(obs_dim)))
+    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
     norm = ObsNormalizer(*stats)
     n_loc = len(env.loc_dims)
     pi_dim, disc_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
