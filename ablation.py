@@ -329,7 +329,8 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    p.add_argument("--ray", default=None, metavar="ADDRESS", help="send the runs to this Ray cluster ('auto', host:port)")
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="send the runs to this Ray cluster ('auto', host:port)")
     p.add_argument("--extra", default="", help="more flags for every run, e.g. \"--eval-trajectories 200\"")
     p.add_argument("--compose-only", action="store_true", help="only redraw the figure from finished runs")
     p.add_argument("--dry-run", action="store_true", help="print the commands and exit")

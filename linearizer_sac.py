@@ -135,7 +135,7 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
 POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
-SMALL = dict(epochs=900, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
+SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
              target_update="step")
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 

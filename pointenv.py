@@ -156,7 +156,8 @@ def make_batch_env(name: str, seed: int, linearizer: str | None = None, workers:
         return PointBatch(seed)
     if name in MUJOCO:
         if not linearizer:
-            raise ValueError(f"{name} runs on a linearizer: pass --linearizer PATH (linearizer_sac.py's linearizer.pt2)")
+            raise ValueError(f"{name} runs on a linearizer: pass --linearizer PATH "
+                             "(linearizer_sac.py's linearizer.pt2)")
         return LinearizedBatch(name, linearizer, seed, workers)
     raise ValueError(f"unknown env {name!r}; known: {', '.join(ENV_NAMES)}")
 
@@ -242,9 +243,10 @@ class LinearizedBatch:
 
     The action is a goal g in [-1, 1]^G (G = the checkpoint's goal dims) held for `macro_step` inner steps
     of the frozen deterministic linearizer (checkpoint=None: uniform random inner actions, the coverage
-    baseline); an env that terminates holds its last observation. After `step`, `trace` (n, macro_step, len(loc_dims)) holds the
-    location at every inner step and `done` (n,) which envs have ended. Each worker steps a whole batch
-    per message: one process per env pays a pipe round trip per step, which is slower on two cores.
+    baseline); an env that terminates holds its last observation. After `step`, `trace`
+    (n, macro_step, len(loc_dims)) holds the location at every inner step and `done` (n,) which envs have
+    ended. Each worker steps a whole batch per message: one process per env pays a pipe round trip per
+    step, which is slower on two cores.
     """
 
     def __init__(self, name: str, checkpoint: str | None, seed: int, workers: int = 2,

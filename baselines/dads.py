@@ -148,7 +148,8 @@ def resolve_args(args: Args) -> Args:
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
-    for k in ("epochs", "num_trajectories", "grad_steps", "dynamics_steps", "num_prior_samples", "components", "batch_size", "buffer_size", "hidden", "dim_z",
+    for k in ("epochs", "num_trajectories", "grad_steps", "dynamics_steps", "num_prior_samples", "components",
+              "batch_size", "buffer_size", "hidden", "dim_z",
               "threads", "eval_every", "eval_trajectories", "checkpoint_every", "workers"):
         if getattr(args, k) < 1:
             fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
@@ -408,7 +409,8 @@ def main(args: Args):
               (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
     buf_n = buf_i = 0
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer.add_text("hyperparameters",
+                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
     bar = tqdm(range(args.epochs), desc="dads", mininterval=1.0, disable=None)
     t0, result, info = time.time(), None, {}
@@ -420,8 +422,9 @@ def main(args: Args):
         done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
         done[:, :-1] = alive[:, :-1] - alive[:, 1:]
         keep = alive.reshape(-1) > 0
-        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
-               "x": xs.reshape(-1, act_dim), "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
+        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
+               "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
+               "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
         m = int(keep.sum())
         idx = (torch.arange(m) + buf_i) % args.buffer_size
         for k, v in new.items():
@@ -482,7 +485,8 @@ def main(args: Args):
                          "model": {"pi": pi.state_dict(), "q1": q1.state_dict(), "q2": q2.state_dict(),
                                    "q1_t": q1_t.state_dict(), "q2_t": q2_t.state_dict(), "dynamics": dyn.state_dict(),
                                    "obs_norm": norm.state_dict(), "log_alpha": log_alpha.detach()},
-                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(), "dynamics": d_opt.state_dict(),
+                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(),
+                                       "dynamics": d_opt.state_dict(),
                                        "alpha": a_opt.state_dict()}},
                         os.path.join(run_dir, "checkpoint.pt"))
         if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:

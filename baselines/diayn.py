@@ -381,7 +381,8 @@ def main(args: Args):
               (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
     buf_n = buf_i = 0
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer.add_text("hyperparameters",
+                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
     bar = tqdm(range(args.epochs), desc="diayn", mininterval=1.0, disable=None)
     t0, result, info = time.time(), None, {}
@@ -393,8 +394,9 @@ def main(args: Args):
         done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
         done[:, :-1] = alive[:, :-1] - alive[:, 1:]
         keep = alive.reshape(-1) > 0
-        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
-               "x": xs.reshape(-1, act_dim), "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
+        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
+               "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
+               "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
         m = int(keep.sum())
         idx = (torch.arange(m) + buf_i) % args.buffer_size
         for k, v in new.items():

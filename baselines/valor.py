@@ -233,8 +233,9 @@ def valor_losses(args, pi, decoder, batch):
     """VPG on the terminal reward log q(z | tau) with an entropy bonus, and the decoder's likelihood.
 
     batch: obs (N, T, obs) what the policy saw, x (N, T, A) its actions in (0, 1), alive (N, T) 0 after a
-    termination, dec_in (N, T', obs') the decoder's input, z (N, d). Returns the summed loss (one Adam over both networks: the reward is
-    detached, so each network gets only its own gradient) and the logged values."""
+    termination, dec_in (N, T', obs') the decoder's input, z (N, d). Returns the summed loss (one Adam
+    over both networks: the reward is detached, so each network gets only its own gradient) and the
+    logged values."""
     a, b = pi(batch["obs"], batch["z"].unsqueeze(1).expand(-1, batch["obs"].shape[1], -1)).chunk(2, -1)
     dist = torch.distributions.Beta(a, b, validate_args=False)
     log_pi = dist.log_prob(batch["x"]).sum(-1) * batch["alive"]  # (N, T)
@@ -351,7 +352,8 @@ def main(args: Args):
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
 
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer.add_text("hyperparameters",
+                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
     bar = tqdm(range(args.epochs), desc="valor", mininterval=1.0, disable=None)
     t0, result, info = time.time(), None, {}
@@ -375,7 +377,8 @@ def main(args: Args):
             bar.set_postfix(reward=f"{info['charts/reward']:.2f}", sps=f"{sps:.0f}", refresh=False)
         if done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs:
             atomic_save({"algo": "valor", "args": vars(args), "epoch": done_epochs,
-                         "model": {"pi": pi.state_dict(), "decoder": decoder.state_dict(), "obs_norm": norm.state_dict()},
+                         "model": {"pi": pi.state_dict(), "decoder": decoder.state_dict(),
+                                   "obs_norm": norm.state_dict()},
                          "optimizer": optimizer.state_dict()}, os.path.join(run_dir, "checkpoint.pt"))
         if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
             result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs)
