@@ -1,7 +1,8 @@
 """The linearizer of IBOL (Kim, Park, Kim, ICML 2021): goal-conditioned SAC, appendix H, I.3 and I.4.
 
 A policy pi_lin(a | s, g) learns to move the agent's (normalized) state along the direction of a goal
-g in [-1, 1]^D, D = the full observation dimension. It is trained with SAC on the inner-product reward
+g in [-1, 1]^D, D = the full observation dimension (--goal-dims all; the small default takes g over the
+location dims only, see below). It is trained with SAC on the inner-product reward
 of appendix H: cut each episode into macro steps of l env steps; macro step i earns
 <g, s_{(i+1)l} - s_{il}> on normalized states, [code] divided by sqrt(D) and spread evenly over its l
 steps. The location dims (x-y, or x) are hidden from the policy and the Q functions (appendix I.2), but
@@ -19,13 +20,17 @@ and ranges; the x-y traces of goals along 8 directions.
 
 Output: `linearizer.pt2`, a torch.export program (the deterministic policy tanh(mean) with its state
 normalization and the hidden dims inside) plus its metadata (env, l, hidden dims), which
-`pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` to resume training.
+`pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` with every network and
+optimizer state (there is no --resume yet).
 
-Small default (2 x 256, 900 epochs, 64 SAC steps of 256 per epoch): python linearizer_sac.py --env Ant
-Paper settings (2 x 1024, 1e5 epochs; days on a CPU): python linearizer_sac.py --env Ant --paper
-(Measured on Ant: about 31 minutes on two cores, coverage 386/1024 against 504 for random actions. It
-does not follow goals well yet; the README's MuJoCo section lists the runs. The paper's schedule of 4 SAC
-steps per 2000 env steps needs its 1e5 epochs.)
+Small default for two cores (2 x 256, 800 epochs, 64 SAC steps of 256 per epoch from a replay buffer,
+targets moved every step, goals over the location dims only): python linearizer_sac.py --env Ant
+(Measured on Ant: 34 minutes beside other runs, coverage 698/1024 against 163 for random actions.)
+Paper settings (goals over all D dims, 2 x 1024, 4 SAC steps, 1e5 epochs; days on a CPU):
+    python linearizer_sac.py --env Ant --paper
+Why the small default departs: the paper's 4 SAC steps per 2000 env steps need its 1e5 epochs, and with
+a 29-d goal x-y is 2 of the 29 terms of the reward: in 30 minutes that agent did not learn to travel
+(coverage 0.77 of random actions). --goal-dims all restores the paper's goal space.
 Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
 Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
