@@ -57,8 +57,9 @@ def fmt(x: float) -> str:
 
 
 def ibol_grid(seeds, epochs=None):
-    """Figure 8: rows lambda in {1.5, 0.45, 0.15} and the no-u row, columns beta in {2.25e-1, 2.25e-3, 0}."""
-    epochs = epochs or 1000
+    """Figure 8: rows lambda in {1.5, 0.45, 0.15} and the no-u row, columns beta in {2.25e-1, 2.25e-3, 0};
+    500 epochs by default (12 runs in about 25 minutes on two cores; appendix J trains 5e3)."""
+    epochs = epochs or 500
     runs = []
     for seed in seeds:
         for beta in (2.25e-1, 2.25e-3, 0.0):
@@ -324,7 +325,7 @@ def main(argv=None):
     p.add_argument("grid", choices=list(GRIDS), help="which figure to reproduce")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: 1; compare 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
-                   help="epochs of every run (default: ibol 1000, baselines the scripts' defaults, compare 500, "
+                   help="epochs of every run (default: ibol 500, baselines the scripts' defaults, compare 500, "
                         "coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
