@@ -16,7 +16,8 @@ by default on PointEnv, the 6 states s_0, s_10, ..., s_50 a VALOR-L with l = 10 
 No curriculum: Achiam et al. grow the number of *discrete* contexts when the decoder is accurate enough;
 with continuous Gaussian contexts, as in the IBOL comparison, there is no count to grow.
 
-Small default on PointEnv (appendix J: width 32, lr 3e-4; fewer epochs, see --epochs):
+Small default on PointEnv (appendix J's width 32 and lr 3e-4, 2000 epochs instead of 5e3 (--paper);
+measured 2.5 minutes beside one other run; low-bias I 1.66 against 0.46 untrained):
     python baselines/valor.py --env PointEnv
 On a linearizer (VALOR-L, appendix I.4: width 512, lr 1e-4 with --paper):
     python baselines/valor.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
