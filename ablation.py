@@ -224,6 +224,7 @@ def compose_traces(runs, out: str, title: str, path: str):
         loaded = load_run(os.path.join(out, r.name))
         if loaded is None or "traces" not in loaded[0]:
             ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
+            ax.set(xticks=[], yticks=[])
             continue
         samples, m = loaded
         for tr, c in zip(samples["traces"], metrics.skill_colors(samples["z_fixed"])):
