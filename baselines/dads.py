@@ -18,7 +18,7 @@ SAC with a Beta policy: actions are sampled with Beta's reparameterized rsample,
 the action rescaled to [-1, 1], so the automatic target -dim(A) means the same on every env.
 
 Small default on PointEnv (appendix J's width 32 and lr 3e-4, 500 epochs instead of 5e3 (--paper);
-measured 8 minutes beside two other runs; low-bias I 0.97 against 0.43 untrained):
+measured 6.4 minutes, nearly alone; low-bias I 0.97 against 0.43 untrained):
     python baselines/dads.py --env PointEnv
 On a linearizer (DADS-L, appendix I.4: width 512, lr 1e-4 with --paper):
     python baselines/dads.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
