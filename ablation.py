@@ -25,7 +25,7 @@ import sys
 import tarfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,7 +43,6 @@ class Run:
     row: str = ""  # where the run sits in the composed figure
     col: str = ""
     group: str = ""  # compare: the method; coverage: the reward and l
-    extra: dict = field(default_factory=dict)
 
     def command(self, run_dir: str, threads: int, extra=()) -> list[str]:
         return [self.script, *self.args, *extra, "--epochs", str(self.epochs), "--threads", str(threads),

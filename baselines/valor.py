@@ -282,8 +282,7 @@ def collect(args, env, pi, norm, low, high):
         states.append(s)
         xs.append(x)
         alive.append(live.clone())
-        if hasattr(env, "done"):
-            live = live * torch.as_tensor(~env.done, dtype=torch.float32)
+        live = live * torch.as_tensor(~env.done, dtype=torch.float32)  # PointBatch and LinearizedBatch
     return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
 
 
