@@ -123,6 +123,9 @@ class Args:
     """trajectories with z ~ r(z) for the metrics (appendix I.6: 2000)"""
     eval_sample: bool = False
     """evaluate with actions sampled from pi_z instead of its mode"""
+    capture_video: bool = False
+    """MuJoCo only, optional: at the end, skills.gif of 8 skills z (radius 1.5, 8 angles) rendered headless
+    (pointenv.record_video, about 1 minute)"""
     checkpoint_every: int = 500
     """epochs between (atomic) checkpoints; the last epoch always writes one"""
     run_dir: Optional[str] = None
@@ -167,6 +170,8 @@ def resolve_args(args: Args) -> Args:
               "num_z_samples", "threads", "eval_every", "checkpoint_every", "workers", "eval_trajectories"):
         if getattr(args, k) < 1:
             fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    if args.capture_video and args.env == "PointEnv":
+        fail("--capture-video renders MuJoCo; PointEnv has no renderer (its traces are in traces.png)")
     if args.obs_norm == "random" and args.env != "PointEnv":
         fail("--obs-norm random is for PointEnv; on the linearized MuJoCo envs use ema (appendix I.4) or none")
     if not (args.lr > 0 and args.encoder_init_std > 0):
@@ -464,6 +469,27 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -
                                        policy="sample" if args.eval_sample else "mode", env=args.env)
 
 
+def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
+    """skills.gif: 8 skills z = 1.5 (cos, sin) of 8 angles in z's first two dims (1-d z: 8 values in
+    [-1.5, 1.5]), the mode of pi_z, on the rendered MuJoCo env."""
+    angles = np.arange(8) * np.pi / 4
+    zs = torch.zeros(8, args.dim_z)
+    zs[:, :2] = torch.as_tensor(1.5 * np.stack([np.cos(angles), np.sin(angles)], 1)[:, :args.dim_z])
+    if args.dim_z == 1:
+        zs[:, 0] = torch.linspace(-1.5, 1.5, 8)
+
+    def goal_fn(z):
+        @torch.no_grad()
+        def goal(obs):
+            a, b = split_ab(nets["pi_z"](nets["obs_norm"](torch.as_tensor(obs)), z))
+            return to_action((a - 1) / (a + b - 2), low, high)  # the mode, as in the evaluation
+        return goal
+
+    path = os.path.join(run_dir, "skills.gif")
+    pointenv.record_video(args.env, args.linearizer, [goal_fn(z) for z in zs], path)
+    return path
+
+
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
     ckpt, args_path = None, args.resume
@@ -559,6 +585,8 @@ def main(args: Args):
     writer.close()
     bar.close()
     env.close()
+    if args.capture_video:
+        print(f"wrote {capture_video(args, nets, low, high, run_dir)}")
     if result is not None:
         p, lb = result["paper"], result["low_bias"]
         print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "

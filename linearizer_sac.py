@@ -127,6 +127,9 @@ class Args:
     """evaluation worker processes"""
     checkpoint_every: int = 100
     """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    capture_video: bool = False
+    """optional: at the end, goals.gif of the 8 goal directions of traces.png rendered headless
+    (pointenv.record_video, about 1 minute)"""
     run_dir: Optional[str] = None
     """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
 
@@ -311,6 +314,18 @@ def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
             torch.as_tensor(np.stack(alive, 1), dtype=torch.float32))
 
 
+def figure_goals(args: Args, dim: int):
+    """The 8 directions of the traces figure (1-d: 8 evenly spaced x-goals), and their goals (8, G),
+    zero outside the location dims."""
+    loc, gd = pointenv.MUJOCO[args.env]["loc_dims"], goal_dims(args, dim)
+    angles = np.arange(8) * np.pi / 4
+    directions = (np.stack([np.cos(angles), np.sin(angles)], 1) if len(loc) == 2
+                  else np.linspace(-1, 1, 8)[:, None])
+    goals = np.zeros((8, len(gd)), np.float32)
+    goals[:, [gd.index(d) for d in loc]] = directions
+    return directions, goals
+
+
 def evaluate(args: Args, lin_path: str, run_dir: str, epoch: int) -> dict:
     """State coverage of the linearizer against random actions (appendix H), and the traces figure."""
     loc = pointenv.MUJOCO[args.env]["loc_dims"]
@@ -323,11 +338,7 @@ def evaluate(args: Args, lin_path: str, run_dir: str, epoch: int) -> dict:
     loc_g = [gd.index(d) for d in loc]  # where the location dims sit in the goal vector
     goals = np.zeros((args.eval_trajectories, len(gd)), np.float32)  # goals vary only in the location dims
     goals[:, loc_g] = 2 * rng.beta(args.goal_prior_beta, args.goal_prior_beta, (len(goals), len(loc))) - 1
-    angles = np.arange(8) * np.pi / 4  # 8 directions for the figure (1-d: 8 evenly spaced x-goals)
-    directions = (np.stack([np.cos(angles), np.sin(angles)], 1) if len(loc) == 2
-                  else np.linspace(-1, 1, 8)[:, None])
-    fig_goals = np.zeros((8, len(gd)), np.float32)
-    fig_goals[:, loc_g] = directions
+    directions, fig_goals = figure_goals(args, dim)
     paths = {}
     for key, ckpt, g in (("linearizer", lin_path, np.concatenate([goals, fig_goals])),
                          ("random", None, goals)):
@@ -548,6 +559,10 @@ def main(args: Args):
     writer.close()
     for e in envs:
         e.close()
+    if args.capture_video:  # optional: the figure's 8 goals, each held for the whole episode
+        gif = os.path.join(run_dir, "goals.gif")
+        pointenv.record_video(args.env, lin_path, [lambda obs, g=g: g for g in figure_goals(args, dim)[1]], gif)
+        print(f"wrote {gif}")
     print(f"{run_dir}: epoch {result['epoch']}  coverage {result['coverage']}/{result['cells']} "
           f"(random actions {result['coverage_random']}, ratio {result['coverage_ratio']:.2f}, "
           f"{result['trajectories']} trajectories)  {time.time() - t0:.0f}s")

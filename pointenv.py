@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -196,6 +197,45 @@ def load_linearizer(path: str, env_name: str | None = None):
     if env_name is not None and meta.get("env") != env_name:
         raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
     return policy, meta
+
+
+def record_video(name: str, checkpoint: str, goal_fns, path: str, steps: int | None = None, every: int = 2,
+                 size: int = 160, fps: int = 25) -> int:
+    """An animated GIF of skills side by side on the rendered MuJoCo env under the frozen linearizer.
+
+    Optional (--capture-video in the scripts); nothing else depends on it. goal_fns[k](obs (D,) raw) -> the
+    goal (G,) in [-1, 1] of skill k, asked every macro step; `steps` inner steps (default: the horizon), a
+    frame every `every` of them. Rendering is headless: MUJOCO_GL=egl unless already set (software, about
+    80 ms a frame on two cores). Returns the number of frames written.
+    """
+    import torch
+    from PIL import Image
+
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        os.environ.setdefault("MUJOCO_GL", "egl")  # read when the first renderer is made
+    policy, meta = load_linearizer(checkpoint, name)
+    spec = MUJOCO[name]
+    envs = [gym.make(spec["id"], max_episode_steps=spec["horizon"], render_mode="rgb_array",
+                     camera_name="track", width=size, height=size, **spec["kwargs"]) for _ in goal_fns]
+    obs = [e.reset(seed=k)[0].astype(np.float32) for k, e in enumerate(envs)]
+    done, frames, goals = [False] * len(envs), [], None
+    for t in range(steps or spec["horizon"]):
+        if t % meta["macro_step"] == 0:  # a new goal every macro step, as in LinearizedBatch
+            goals = [np.asarray(fn(o), np.float32) for fn, o in zip(goal_fns, obs)]
+        for k, e in enumerate(envs):
+            if not done[k]:  # an env that ended holds its last frame
+                with torch.no_grad():
+                    a = policy(torch.as_tensor(obs[k])[None], torch.as_tensor(goals[k])[None])[0].numpy()
+                o, _, term, trunc, _ = e.step(a)
+                obs[k], done[k] = o.astype(np.float32), term or trunc
+        if t % every == 0:
+            frames.append(Image.fromarray(np.concatenate([e.render() for e in envs], 1)))
+    for e in envs:
+        e.close()
+    tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".tmp{os.getpid()}.gif")
+    frames[0].save(tmp, save_all=True, append_images=frames[1:], duration=1000 // fps, loop=0)
+    os.replace(tmp, path)  # atomic, like every file a run writes
+    return len(frames)
 
 
 def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int):

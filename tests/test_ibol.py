@@ -156,6 +156,7 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
     (["--env", "Ant", "--obs-norm", "random"], "--obs-norm random is for PointEnv"),
     (["--linearizer", "x.pt2"], "PointEnv is already linearized"),
     (["--beta", "-1"], "--beta must be >= 0"),
+    (["--capture-video"], "--capture-video renders MuJoCo"),
     (["--lam", "-0.5"], "--lam must be >= 0"),
     (["--run-dir", "exists"], "exists"),
     (["--resume", "missing.pt"], "no checkpoint at missing.pt"),

@@ -178,3 +178,48 @@ def test_ibol_on_the_tiny_linearizer(tiny_linearizer, tmp_path):
     proc = run("ibol.py", "--env", "HalfCheetah", "--linearizer", lin, "--epochs", "2", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "is a linearizer for 'Ant', not for 'HalfCheetah'" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_record_video_renders_each_skill_side_by_side(tiny_linearizer, tmp_path):
+    from PIL import Image
+
+    lin = str(tiny_linearizer / "linearizer.pt2")
+    asked = []
+
+    def skill(sign):
+        def goal(obs):
+            asked.append((sign, obs.shape))
+            return np.full(29, sign, np.float32)
+        return goal
+
+    n = pointenv.record_video("Ant", lin, [skill(1.0), skill(-1.0)], str(tmp_path / "v.gif"), steps=20,
+                              every=5, size=48)
+    assert n == 4  # frames at inner steps 0, 5, 10, 15
+    # a new goal every macro step (l = 10): inner steps 0 and 10, for each skill, from the raw 29-d state
+    assert asked == [(1.0, (29,)), (-1.0, (29,))] * 2
+    im = Image.open(tmp_path / "v.gif")
+    assert im.size == (2 * 48, 48) and 1 <= im.n_frames <= 4  # PIL merges identical frames
+    assert [p.name for p in tmp_path.iterdir()] == ["v.gif"]  # written atomically, no temporary left
+
+
+def test_ibol_capture_video_asks_8_skills_for_goals(tiny_linearizer, tmp_path, monkeypatch):
+    import ibol
+
+    seen = {}
+
+    def fake_record(name, checkpoint, goal_fns, path, **kw):  # the rendering itself is tested above
+        obs = np.zeros(29, np.float32)
+        seen.update(name=name, goals=np.stack([fn(obs) for fn in goal_fns]), path=path)
+        return 1
+
+    monkeypatch.setattr(pointenv, "record_video", fake_record)
+    args = ibol.resolve_args(ibol.Args(env="Ant", linearizer=str(tiny_linearizer / "linearizer.pt2")))
+    env = pointenv.make_batch_env("Ant", 1, args.linearizer, 1)
+    nets = ibol.make_nets(args, env)
+    env.close()
+    low, high = -torch.ones(29), torch.ones(29)
+    path = ibol.capture_video(args, nets, low, high, str(tmp_path))
+    assert seen["name"] == "Ant" and path == seen["path"] == str(tmp_path / "skills.gif")
+    g = seen["goals"]
+    assert g.shape == (8, 29) and np.all(np.abs(g) <= 1)
+    assert len({tuple(np.round(r, 6)) for r in g}) == 8  # 8 different skills z give 8 different goals
