@@ -135,15 +135,19 @@ class Args:
 
 
 # Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes.
-_MUJOCO_SMALL = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
+# On the linearized MuJoCo envs the small preset keeps the paper's beta, lambda and EMA normalization but
+# trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (the paper: 1e4 epochs of 64 at width 512
+# and lr 1e-4). At lr 1e-4 or 3e-4 the encoder sits at the prior (KL < 0.4) for the first 500 epochs: the
+# sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
+_MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
 PRESETS = {
     "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random"),
     **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64) for name in ("Ant", "HalfCheetah")},
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32) for name in ("Hopper", "Humanoid")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4) for name in ("Ant", "HalfCheetah")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4) for name in ("Hopper", "Humanoid")},
 }
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 

@@ -202,3 +202,17 @@ def test_readme_quick_start_command_runs(tmp_path):
     assert args == ["--env", "PointEnv", "--beta", "2.25e-3"]
     run("ibol.py", *args, *TINY, "--run-dir", "q", cwd=tmp_path)
     assert json.loads((tmp_path / "q" / "args.json").read_text())["beta"] == 2.25e-3
+
+
+def test_presets_small_and_paper():
+    small = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2"))
+    assert (small.epochs, small.num_trajectories, small.hidden, small.lr) == (1000, 16, 64, 1e-3)
+    assert (small.beta, small.lam, small.obs_norm) == (1e-2, 2.0, "ema")  # appendix I.4, kept
+    paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
+    assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr) == (10_000, 64, 512, 1e-4)
+    hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
+    assert hopper.num_trajectories == 32
+    point = ibol.resolve_args(ibol.Args(env="PointEnv", paper=True))
+    assert (point.epochs, point.num_trajectories, point.hidden, point.lr, point.beta) == (5000, 64, 32, 3e-4, 2.25e-3)
+    explicit = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True, lr=5e-4))
+    assert explicit.lr == 5e-4  # a flag always wins over the preset
