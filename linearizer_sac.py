@@ -25,13 +25,15 @@ optimizer state (there is no --resume yet).
 
 Small default for two cores (2 x 256, 800 epochs, 64 SAC steps of 256 per epoch from a replay buffer,
 targets moved every step, goals over the location dims only): python linearizer_sac.py --env Ant
-(Measured on Ant: 34 minutes beside other runs, coverage 698/1024 against 163 for random actions.)
+(Measured on Ant: 23 minutes beside one single-threaded run, coverage 698/1024 against 163 for random
+actions; HalfCheetah: 13.5 minutes, 32/32 bins of x against 6.)
 Paper settings (goals over all D dims, 2 x 1024, 4 SAC steps, 1e5 epochs; days on a CPU):
     python linearizer_sac.py --env Ant --paper
 Why the small default departs: the paper's 4 SAC steps per 2000 env steps need its 1e5 epochs, and with
 a 29-d goal x-y is 2 of the 29 terms of the reward: in 30 minutes that agent did not learn to travel
 (coverage 0.77 of random actions). --goal-dims all restores the paper's goal space.
 Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
+Optional video: --capture-video writes goals.gif, the figure's 8 goals rendered headless (MUJOCO_GL=egl).
 Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
 
