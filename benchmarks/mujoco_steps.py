@@ -22,12 +22,14 @@ import linearizer_sac as L  # noqa: E402
 import pointenv  # noqa: E402
 
 
-def make_actor(env_name, hidden):
-    env = pointenv.make_mujoco(env_name)
+def make_actor(args, hidden):
+    """A fresh actor for linearizer_sac.py's args (its goal dims), and the env it acts in."""
+    env = pointenv.make_mujoco(args.env)
     dim, act = env.observation_space.shape[0], env.action_space.shape[0]
-    inputs = L.Inputs(torch.zeros(dim), torch.ones(dim), pointenv.MUJOCO[env_name]["loc_dims"])
-    actor = L.Actor(inputs, dim, act, hidden, env.action_space.low, env.action_space.high)
-    return env, actor, inputs, dim, act
+    goal_dim = len(L.goal_dims(args, dim))
+    inputs = L.Inputs(torch.zeros(dim), torch.ones(dim), pointenv.MUJOCO[args.env]["loc_dims"])
+    actor = L.Actor(inputs, dim, goal_dim, act, hidden, env.action_space.low, env.action_space.high)
+    return env, actor, inputs, dim, goal_dim, act
 
 
 def main():
@@ -35,11 +37,13 @@ def main():
     p.add_argument("--env", default="Ant")
     p.add_argument("--steps", type=int, default=4000)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--sac-seconds", type=float, default=3.0, help="time per SAC rate measurement")
     a = p.parse_args()
     torch.set_num_threads(1)
     horizon = pointenv.MUJOCO[a.env]["horizon"]
 
-    env, actor, inputs, dim, act = make_actor(a.env, 256)
+    small, paper = L.resolve_args(L.Args(env=a.env)), L.resolve_args(L.Args(env=a.env, paper=True))
+    env, actor, inputs, dim, goal_dim, act = make_actor(small, small.hidden)  # the small default
     env.reset(seed=0)
     t = time.perf_counter()
     for _ in range(a.steps):
@@ -53,40 +57,41 @@ def main():
     episodes = max(1, a.steps // (10 * horizon))
     t = time.perf_counter()
     for ep in range(episodes):
-        L.collect(envs, actor, torch.zeros(10, dim), range(ep * 10, ep * 10 + 10), horizon)
+        L.collect(envs, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)
     coll = episodes * 10 * horizon / (time.perf_counter() - t)
-    print(f"(b) linearizer rollout collection (10 envs, 2 x 256): {coll:8.0f} steps/s  ({coll / raw:.0%} of (a))")
+    print(f"(b) linearizer rollout collection (10 envs, 2 x {small.hidden}): {coll:8.0f} steps/s  "
+          f"({coll / raw:.0%} of (a))")
 
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "lin.pt2")
-        args = L.resolve_args(L.Args(env=a.env))
-        L.export_linearizer(actor, args, path)
+        L.export_linearizer(actor, small, path)
         batch = pointenv.LinearizedBatch(a.env, path, seed=0, workers=a.workers)
         n = 64
         batch.reset(n)
-        batch.step(np.zeros((n, dim), np.float32))  # warm-up
+        batch.step(np.zeros((n, goal_dim), np.float32))  # warm-up
         t = time.perf_counter()
         macro = max(1, a.steps // (n * batch.macro_step))
         for _ in range(macro):
-            batch.step(np.random.uniform(-1, 1, (n, dim)).astype(np.float32))
+            batch.step(np.random.uniform(-1, 1, (n, goal_dim)).astype(np.float32))
         lin = macro * n * batch.macro_step / (time.perf_counter() - t)
         batch.close()
     print(f"(c) linearized env for IBOL ({a.workers} workers, {n} envs): {lin:8.0f} steps/s  ({lin / raw:.2f}x (a))")
 
-    for hidden in (256, 1024):
-        _, actor, inputs, dim, act = make_actor(a.env, hidden)
-        q1, q2 = L.QNet(inputs, dim, act, hidden), L.QNet(inputs, dim, act, hidden)
-        q1t, q2t = L.QNet(inputs, dim, act, hidden), L.QNet(inputs, dim, act, hidden)
+    for args in (small, paper):  # 2 x 256 with a 2-d goal, 2 x 1024 with the paper's 29-d goal (Ant)
+        hidden = args.hidden
+        _, actor, inputs, dim, goal_dim, act = make_actor(args, hidden)
+        q1, q2 = (L.QNet(inputs, dim, goal_dim, act, hidden) for _ in range(2))
+        q1t, q2t = (L.QNet(inputs, dim, goal_dim, act, hidden) for _ in range(2))
         log_alpha = torch.tensor(-2.3, requires_grad=True)
         qo = torch.optim.Adam([*q1.parameters(), *q2.parameters()], 3e-4)
         po = torch.optim.Adam(actor.net.parameters(), 3e-4)
         b = 2048
-        batch = [torch.randn(b, dim), torch.rand(b, dim) * 2 - 1, torch.rand(b, act) * 2 - 1, torch.randn(b),
+        batch = [torch.randn(b, dim), torch.rand(b, goal_dim) * 2 - 1, torch.rand(b, act) * 2 - 1, torch.randn(b),
                  torch.randn(b, dim), torch.zeros(b)]
         for threads in (1, 2):
             torch.set_num_threads(threads)
             k, t = 0, time.perf_counter()
-            while time.perf_counter() - t < 3.0:
+            while time.perf_counter() - t < a.sac_seconds:
                 alpha = log_alpha.exp().detach()
                 ql = L.critic_loss(args, batch, actor, q1, q2, q1t, q2t, alpha)
                 qo.zero_grad()
@@ -97,7 +102,7 @@ def main():
                 pl.backward()
                 po.step()
                 k += 1
-            print(f"SAC gradient steps/s, 2 x {hidden:4d}, minibatch {b}, {threads} thread(s): "
+            print(f"SAC gradient steps/s, 2 x {hidden:4d}, {goal_dim:2d}-d goal, minibatch {b}, {threads} thread(s): "
                   f"{k / (time.perf_counter() - t):6.1f}")
         torch.set_num_threads(1)
 

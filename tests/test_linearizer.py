@@ -223,3 +223,13 @@ def test_ibol_capture_video_asks_8_skills_for_goals(tiny_linearizer, tmp_path, m
     g = seen["goals"]
     assert g.shape == (8, 29) and np.all(np.abs(g) <= 1)
     assert len({tuple(np.round(r, 6)) for r in g}) == 8  # 8 different skills z give 8 different goals
+
+
+def test_benchmarks_run_and_print_every_figure(tmp_path):
+    """The benchmark scripts are not timed here; this keeps them runnable as the scripts they import change."""
+    out = run("benchmarks/mujoco_steps.py", "--env", "Ant", "--steps", "400", "--sac-seconds", "0.05",
+              cwd=tmp_path).stdout
+    rates = [float(line.split(":")[-1].split()[0]) for line in out.splitlines() if "steps/s" in line]
+    assert len(rates) == 7 and all(r > 0 for r in rates), out  # (a), (b), (c), 4 SAC rates
+    out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", cwd=tmp_path).stdout
+    assert "2000 epochs" in out and len([l for l in out.splitlines() if l.strip().startswith("1 ")]) == 2, out
