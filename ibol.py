@@ -139,7 +139,7 @@ class Args:
 # Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes.
 # On the linearized MuJoCo envs the small preset keeps the paper's beta, lambda and EMA normalization but
 # trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (the paper: 1e4 epochs of 64 at width 512
-# and lr 1e-4). At lr 1e-4 or 3e-4 the encoder sits at the prior (KL < 0.4) for the first 500 epochs: the
+# and lr 1e-4). The encoder sat at the prior (KL < 0.4) for all 300 epochs at lr 1e-4 and 500 at 3e-4: the
 # sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
 PRESETS = {
@@ -478,11 +478,12 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -
 def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
     """skills.gif: 8 skills z = 1.5 (cos, sin) of 8 angles in z's first two dims (1-d z: 8 values in
     [-1.5, 1.5]), the mode of pi_z, on the rendered MuJoCo env."""
-    angles = np.arange(8) * np.pi / 4
     zs = torch.zeros(8, args.dim_z)
-    zs[:, :2] = torch.as_tensor(1.5 * np.stack([np.cos(angles), np.sin(angles)], 1)[:, :args.dim_z])
     if args.dim_z == 1:
         zs[:, 0] = torch.linspace(-1.5, 1.5, 8)
+    else:
+        angles = torch.arange(8) * math.pi / 4
+        zs[:, 0], zs[:, 1] = 1.5 * torch.cos(angles), 1.5 * torch.sin(angles)
 
     def goal_fn(z):
         @torch.no_grad()
