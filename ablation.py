@@ -93,14 +93,20 @@ def baselines_grid(seeds, epochs=None):
     return runs
 
 
+COMPARE_EPOCHS = 500  # 1.6 M env steps: DADS and DIAYN take 4-7 minutes per run here
+CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curves
+
+
 def compare_grid(seeds, epochs=None):
-    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default 500) and hence
-    the same env steps (64 trajectories x 50 steps per epoch)."""
-    epochs = epochs or 500
+    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default: IBOL's default
+    budget) and hence the same env steps (64 trajectories x 50 steps per epoch), each evaluated
+    CURVE_POINTS times for the learning curves."""
+    epochs = epochs or COMPARE_EPOCHS
+    every = str(max(epochs // CURVE_POINTS, 1))
     scripts = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py",
                "DADS": "baselines/dads.py"}
-    return [Run(f"{method.lower()}_s{seed}", script, ["--env", "PointEnv", "--seed", str(seed)], epochs,
-                group=method) for seed in seeds for method, script in scripts.items()]
+    return [Run(f"{method.lower()}_s{seed}", script, ["--env", "PointEnv", "--seed", str(seed), "--eval-every", every],
+                epochs, group=method) for seed in seeds for method, script in scripts.items()]
 
 
 def coverage_grid(seeds, epochs=None, env="Ant"):
@@ -243,6 +249,71 @@ def compose_traces(runs, out: str, title: str, path: str):
     return path
 
 
+def load_curve(run_dir: str) -> list[dict]:
+    """The evaluations of a run (curve.jsonl, one line per evaluation), in epoch order."""
+    try:
+        with open(os.path.join(run_dir, "curve.jsonl")) as f:
+            points = [json.loads(line) for line in f if line.strip()]
+    except (OSError, ValueError):
+        return []
+    last = {p["epoch"]: p for p in points}  # a resumed run may repeat an epoch: keep its last evaluation
+    return [last[e] for e in sorted(last)]
+
+
+def compose_curves(runs, out: str, path: str):
+    """Learning curves: the low-bias I(Z;S_T) of every method against env steps and against training
+    wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    drawn, table = False, {}
+    for i, method in enumerate(dict.fromkeys(r.group for r in runs)):
+        curves = [c for c in (load_curve(os.path.join(out, r.name)) for r in runs if r.group == method) if c]
+        n = min((len(c) for c in curves), default=0)
+        if n == 0:
+            continue
+        drawn, color = True, f"C{i % 10}"
+        mi = np.array([[p["low_bias_mi"] for p in c[:n]] for c in curves])
+        chance = np.array([[p["low_bias_chance"] for p in c[:n]] for c in curves]).mean(0)
+        minutes = np.array([[(p["train_seconds"] or 0) / 60 for p in c[:n]] for c in curves]).mean(0)
+        for j, p in enumerate(curves[0][:n]):
+            table.setdefault((p["epoch"], p["env_steps"]), {})[method] = (mi[:, j].mean(), mi[:, j].std(),
+                                                                         chance[j], minutes[j])
+        for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
+            x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
+            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{method} ({len(curves)} seeds)")
+            ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
+            ax.plot(x, chance, ":", color=color)
+    if not drawn:
+        plt.close(fig)
+        return None
+    axes[0].set(xlabel="env steps (millions)", ylabel="low-bias I(Z; S_T), nats")
+    axes[1].set(xlabel="training wall-clock, minutes (evaluations excluded)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("learning curves: low-bias I (B = 8, fixed ranges), mean over seeds, shaded min-max; "
+                 "dotted: chance (z permuted)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    methods = list(dict.fromkeys(m for row in table.values() for m in row))
+    lines = ["| epoch | env steps | " + " | ".join(f"{m}: low-bias I (chance), train min" for m in methods) + " |",
+             "|---|---|" + "---|" * len(methods)]
+    for (epoch, steps), row in sorted(table.items(), key=lambda kv: kv[0][0]):
+        cells = [f"{row[m][0]:.3f} ± {row[m][1]:.3f} ({row[m][2]:.3f}), {row[m][3]:.1f}" if m in row else ""
+                 for m in methods]
+        lines.append(f"| {epoch} | {steps} | " + " | ".join(cells) + " |")
+    with open(path.replace(".png", ".md"), "w") as f:
+        f.write("Learning curves: low-bias I(Z;S_T) (B = 8, fixed ranges), mean ± std over seeds, chance "
+                "(z permuted) in brackets, then the mean training wall-clock in minutes (evaluations "
+                "excluded).\n\n" + "\n".join(lines) + "\n")
+    return path
+
+
 def compose_compare(runs, out: str, path_prefix: str):
     """Appendix I.6: metrics with ranges pooled over all runs, the appendix F bin sweep, and a table of
     mean and standard deviation over seeds per method (chance levels included)."""
@@ -314,6 +385,9 @@ def compose(grid: str, runs, out: str):
     if grid == "baselines":
         return compose_traces(runs, out, "baselines on PointEnv (appendix J, figure 9)", f"{prefix}_traces.png")
     if grid == "compare":
+        curves = compose_curves(runs, out, f"{prefix}_curves.png")
+        if curves:
+            print(f"composed {curves}")
         return compose_compare(runs, out, prefix)
     return compose_coverage(runs, out, f"{prefix}_coverage.png")
 
@@ -325,8 +399,8 @@ def main(argv=None):
     p.add_argument("grid", choices=list(GRIDS), help="which figure to reproduce")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: 1; compare 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
-                   help="epochs of every run (default: ibol 500, baselines the scripts' defaults, compare 500, "
-                        "coverage 800)")
+                   help="epochs of every run (default: ibol 500, baselines the scripts' defaults, compare "
+                        f"{COMPARE_EPOCHS}, coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")

@@ -108,6 +108,12 @@ class Args:
     """drop u: LSTM sampling policy, exact log pi_s, no auxiliary term (appendix J, figure 8 row 4)"""
     baseline: bool = False
     """subtract the batch-mean return in REINFORCE (an extra: the authors' code uses no baseline)"""
+    init: Literal["authors", "torch"] = "authors"
+    """weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's
+    heads (SPEC 8c); torch = PyTorch's default Linear init (this repo before it followed the code)"""
+    marginal_u: Literal["pair", "shared"] = "pair"
+    """u_j for the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code] iod.py:1092);
+    shared = one set of L samples for the whole batch"""
     encoder_init_std: float = 0.1
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
@@ -206,6 +212,22 @@ def load_checkpoint(path: str) -> dict:
 
 # ----------------------------------------------------------------------------------------------------
 # networks (appendix I.3)
+def xavier_zero_(layer: nn.Linear) -> nn.Linear:
+    """[code] garage's MLP init: Xavier-uniform weights, U(+-sqrt(6 / (fan_in + fan_out))), zero biases."""
+    nn.init.xavier_uniform_(layer.weight)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+@torch.no_grad()
+def xavier_heads_(layer: nn.Linear, n_heads: int):
+    """Xavier per head: the authors' alpha and beta heads are separate Linear(hidden, A) layers, here packed
+    into one Linear(hidden, 2A), so each half gets the bound of a (hidden, A) layer."""
+    for w in layer.weight.chunk(n_heads, 0):
+        w.copy_(nn.init.xavier_uniform_(torch.empty_like(w)))
+    nn.init.zeros_(layer.bias)
+
+
 class ObsNormalizer(nn.Module):
     """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint."""
 
@@ -255,12 +277,20 @@ class BetaPolicy(nn.Module):
     against L samples of u or K samples of z without copying the states.
     """
 
-    def __init__(self, obs_dim: int, cond_dim: int, act_dim: int, hidden: int):
+    def __init__(self, obs_dim: int, cond_dim: int, act_dim: int, hidden: int, init: str = "authors"):
         super().__init__()
         self.fc_s = nn.Linear(obs_dim, hidden)
         self.fc_c = nn.Linear(cond_dim, hidden, bias=False)
         self.fc2 = nn.Linear(hidden, hidden)
         self.head = nn.Linear(hidden, 2 * act_dim)
+        if init == "authors":
+            with torch.no_grad():  # Xavier over the joint input [s, c], as one Linear would be initialized
+                w = nn.init.xavier_uniform_(torch.empty(hidden, obs_dim + cond_dim))
+                self.fc_s.weight.copy_(w[:, :obs_dim])
+                self.fc_c.weight.copy_(w[:, obs_dim:])
+                nn.init.zeros_(self.fc_s.bias)
+            xavier_zero_(self.fc2)
+            xavier_heads_(self.head, 2)
 
     def forward(self, s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         """s (..., obs) and c (..., cond), broadcast -> [alpha, beta] (..., 2 * act)."""
@@ -271,10 +301,12 @@ class BetaPolicy(nn.Module):
 class LSTMBetaPolicy(nn.Module):
     """pi_s(g_t | s_0..s_t) for --no-u: an LSTM over the states, then a Beta head (appendix J)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: int):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int, init: str = "authors"):
         super().__init__()
-        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True)
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True)  # PyTorch's LSTM init, as the code's
         self.head = nn.Linear(hidden, 2 * act_dim)
+        if init == "authors":
+            xavier_heads_(self.head, 2)
 
     def forward(self, s: torch.Tensor, state=None):
         """s (N, T, obs) -> [alpha, beta] (N, T, 2 * act), and the LSTM state to continue from."""
@@ -286,17 +318,20 @@ class TrajectoryEncoder(nn.Module):
     """p_phi(z | s_0:T): bidirectional LSTM, [code] mean-pooled over time, then two FC layers to the mean
     and (separately) to the log-std of a diagonal Gaussian (appendix I.3)."""
 
-    def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float):
+    def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float,
+                 init: str = "authors"):
         super().__init__()
-        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)  # PyTorch's init
 
         def mlp():
-            return nn.Sequential(nn.Linear(2 * hidden, hidden), nn.ReLU(), nn.Linear(hidden, hidden),
-                                 nn.ReLU(), nn.Linear(hidden, dim_z))
+            layers = [nn.Linear(2 * hidden, hidden), nn.Linear(hidden, hidden), nn.Linear(hidden, dim_z)]
+            if init == "authors":
+                layers = [xavier_zero_(layer) for layer in layers]  # [code] garage's MLP init
+            return nn.Sequential(layers[0], nn.ReLU(), layers[1], nn.ReLU(), layers[2])
 
         self.mean, self.log_std = mlp(), mlp()
         with torch.no_grad():
-            self.mean[-1].weight.mul_(mean_scale)  # [code] te_w_scale
+            self.mean[-1].weight.mul_(mean_scale)  # [code] te_w_scale, x10 on the (Xavier) init
             self.log_std[-1].bias.fill_(math.log(init_std))  # [code] te_init_std
 
     def forward(self, states: torch.Tensor):
@@ -311,11 +346,11 @@ def make_nets(args: Args, env) -> dict:
     stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
              else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
     return {
-        "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden) if args.no_u
-                 else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden)),
-        "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden),
+        "pi_s": (LSTMBetaPolicy(obs_dim, act_dim, args.hidden, args.init) if args.no_u
+                 else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden, args.init)),
+        "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden, args.init),
         "encoder": TrajectoryEncoder(obs_dim, args.dim_z, args.hidden, args.encoder_init_std,
-                                     args.encoder_mean_scale),
+                                     args.encoder_mean_scale, args.init),
         "obs_norm": ObsNormalizer(*stats),
     }
 
@@ -334,16 +369,21 @@ def log_normal(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.
 
 @torch.no_grad()
 def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, log_x: torch.Tensor, num_u: int,
-                      chunk: int = 8) -> torch.Tensor:
+                      per_pair: bool = True, chunk: int = 8) -> torch.Tensor:
     """log pi_s(g | s) = log (1/L) sum_j pi_s(g | s, u_j), u_j ~ N(0, I): [code] the L-sample estimate.
 
-    obs (N, T, obs), log_x (N, T, 2 act) -> (N, T), in Beta space. The L samples of u are shared by all
-    (s, g) pairs; `chunk` trajectories at a time keep the (chunk, T, L, hidden) activations in cache.
+    obs (N, T, obs), log_x (N, T, 2 act) -> (N, T), in Beta space. per_pair: L fresh u_j for every (s, g)
+    pair, as the authors' code draws them (iod.py:1092), so the estimates' errors are independent across
+    the batch; otherwise one set of L samples serves every pair. `chunk` trajectories at a time keep the
+    (chunk, T, L, hidden) activations in cache.
     """
-    u = torch.randn(num_u, pi_s.fc_c.in_features)  # (L, d)
+    d = pi_s.fc_c.in_features
+    u = None if per_pair else torch.randn(num_u, d)  # (L, d), shared
     out = []
     for i in range(0, len(obs), chunk):
-        ab = pi_s(obs[i:i + chunk].unsqueeze(2), u)  # (chunk, T, L, 2 act)
+        o = obs[i:i + chunk]  # (chunk, T, obs)
+        u_i = torch.randn(*o.shape[:2], num_u, d) if per_pair else u  # (chunk, T, L, d) or (L, d)
+        ab = pi_s(o.unsqueeze(2), u_i)  # (chunk, T, L, 2 act)
         out.append(torch.logsumexp(beta_log_prob(ab, log_x[i:i + chunk].unsqueeze(2)), -1))  # (chunk, T)
     return torch.cat(out) - math.log(num_u)
 
@@ -376,7 +416,8 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
         u = batch["u"]
         log_pi_s = beta_log_prob(nets["pi_s"](obs, u.unsqueeze(1)), log_x) + log_scale  # pi_s(g_t|s_t,u)
         if args.recompute_marginal:  # [code] re-estimated before each of the 4 steps
-            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], obs, log_x, args.num_u_samples)
+            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], obs, log_x, args.num_u_samples,
+                                                           args.marginal_u == "pair")
         log_pi_s_hat = batch["log_pi_s_marginal"] + log_scale  # (N, T)
         aux = log_normal(u, mean, std)  # log p_phi(u | s_0:T): [code] the z-encoder evaluated at u
 
@@ -435,7 +476,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
         batch["u"] = u
     if u is not None and not args.recompute_marginal:
         batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
-                                                       args.num_u_samples)
+                                                       args.num_u_samples, args.marginal_u == "pair")
     return batch
 
 
@@ -461,9 +502,10 @@ def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rn
     return np.concatenate(paths)
 
 
-def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -> dict:
+def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ r(z), the low-bias figure on 20000, and the traces figure
-    (metrics.evaluate_skills, the protocol every script shares)."""
+    (metrics.evaluate_skills, the protocol every script shares); `progress` (env_steps, train_seconds) goes
+    into metrics.json and the learning curve curve.jsonl."""
     def rollout(z, rng, chunk):
         return rollout_skills(nets, env, torch.from_numpy(z), low, high, args.eval_sample, rng, chunk)
 
@@ -472,7 +514,7 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int) -
         return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
-                                       policy="sample" if args.eval_sample else "mode", env=args.env)
+                                       policy="sample" if args.eval_sample else "mode", env=args.env, **progress)
 
 
 def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
@@ -502,8 +544,9 @@ def main(args: Args):
     ckpt, args_path = None, args.resume
     if args.resume:
         ckpt, run_dir, epochs = load_checkpoint(args.resume), os.path.dirname(os.path.abspath(args.resume)), args.epochs
+        saved = {"init": "torch", "marginal_u": "shared", **ckpt["args"]}  # checkpoints from before these flags
         try:
-            args = Args(**ckpt["args"])
+            args = Args(**saved)
         except TypeError as e:
             fail(f"{args_path} holds args this ibol.py does not know: {e}")
         args.resume, args.epochs = None, epochs or args.epochs
@@ -556,7 +599,7 @@ def main(args: Args):
                         "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
 
     def checkpoint(epoch):
-        atomic_save({"algo": "ibol", "args": vars(args), "epoch": epoch,
+        atomic_save({"algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
                      "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
                      "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}},
                     os.path.join(run_dir, "checkpoint.pt"))
@@ -564,7 +607,13 @@ def main(args: Args):
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
     bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="ibol", mininterval=1.0,
                disable=None)
-    t0, result = time.time(), None
+    # training wall-clock, evaluations excluded (the learning curves' x axis), carried across --resume
+    seconds_before = float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0
+    t0, result, eval_seconds = time.time(), None, 0.0
+
+    def train_seconds():
+        return seconds_before + time.time() - t0 - eval_seconds
+
     for epoch in bar:
         batch = collect(args, env, nets, low, high)
         for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
@@ -583,7 +632,10 @@ def main(args: Args):
         if done % args.checkpoint_every == 0 or done == args.epochs:
             checkpoint(done)
         if done % args.eval_every == 0 or done == args.epochs:
-            result = evaluate(args, env, nets, low, high, run_dir, done)
+            t_eval = time.time()
+            result = evaluate(args, env, nets, low, high, run_dir, done, env_steps=done * steps_per_epoch,
+                              train_seconds=round(train_seconds(), 2))
+            eval_seconds += time.time() - t_eval
             writer.add_scalar("metrics/I_Z_S", result["paper"]["mi"], done)
             writer.add_scalar("metrics/I_Z_S_chance", result["paper"]["chance"]["mi"], done)
             writer.add_scalar("metrics/SEPIN@1", result["paper"]["sepin@1"], done)

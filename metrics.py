@@ -172,8 +172,12 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
     rollout(z (M, d), rng, chunk) -> location paths (M, 1 + T * l, loc) of every inner step; draw_z(n) ->
     (n, d) prior samples (the caller seeds it); loc_range: the env's fixed location range, or None (MuJoCo:
     no range is known, the low-bias figure then uses the same n samples over their min-max range). Writes
-    eval_samples.npz, metrics.json and traces.png to run_dir; `info` goes into metrics.json.
+    eval_samples.npz, metrics.json and traces.png to run_dir; `info` goes into metrics.json. Each call also
+    appends one line to curve.jsonl (the learning curve: epoch, env_steps and train_seconds from `info`,
+    with the headline figures and their chance levels), so every evaluation of a run is kept; train_seconds
+    goes there only, so that metrics.json is the same for the same seed.
     """
+    train_seconds = info.pop("train_seconds", None)  # wall-clock: the curve only, metrics.json stays reproducible
     fixed = loc_range is not None
     # PointEnv resets from this generator; the linearized envs are seeded by their batch (rng None)
     rng, chunk = (np.random.default_rng(seed + 10_000), 100_000) if fixed else (None, 256)
@@ -195,6 +199,13 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
                   coverage=coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
     with open(os.path.join(run_dir, "metrics.json"), "w") as f:
         json.dump(result, f, indent=1)
+    p, lb = result["paper"], result["low_bias"]
+    point = {"epoch": info.get("epoch"), "env_steps": info.get("env_steps"), "train_seconds": train_seconds}
+    point.update(low_bias_mi=lb["mi"], low_bias_chance=lb["chance"]["mi"], mi=p["mi"], chance=p["chance"]["mi"],
+                 sepin1=p["sepin@1"], sepin1_chance=p["chance"]["sepin@1"], wsepin=p["wsepin"],
+                 wsepin_chance=p["chance"]["wsepin"], coverage=result["coverage"])
+    with open(os.path.join(run_dir, "curve.jsonl"), "a") as f:
+        f.write(json.dumps(point) + "\n")
     plot_traces(traces, z_fixed, out["s"], out["z"], loc_range, result, os.path.join(run_dir, "traces.png"), title)
     return result
 

@@ -350,7 +350,7 @@ def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
     return np.concatenate(paths)
 
 
-def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
+def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills: the same protocol as ibol.py's)."""
     def rollout(z, rng, chunk):
@@ -361,7 +361,8 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int) -> dict:
         return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
-                                       policy="sample" if args.eval_sample else "mode", env=args.env)
+                                       policy="sample" if args.eval_sample else "mode", env=args.env,
+                                       **progress)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -414,6 +415,7 @@ def main(args: Args):
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
     bar = tqdm(range(args.epochs), desc="dads", mininterval=1.0, disable=None)
     t0, result, info = time.time(), None, {}
+    eval_seconds = 0.0  # excluded from the learning curves' training wall-clock
     for epoch in bar:
         states, z, xs, alive = collect(args, env, pi, norm, low, high)
         if args.obs_norm == "ema":
@@ -490,7 +492,11 @@ def main(args: Args):
                                        "alpha": a_opt.state_dict()}},
                         os.path.join(run_dir, "checkpoint.pt"))
         if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs)
+            t_eval = time.time()
+            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
+                              env_steps=done_epochs * steps_per_epoch,
+                              train_seconds=round(t_eval - t0 - eval_seconds, 2))
+            eval_seconds += time.time() - t_eval
             for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
                          ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
                          ("I_Z_S_low_bias", result["low_bias"]["mi"])):

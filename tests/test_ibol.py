@@ -69,6 +69,46 @@ def test_marginal_against_quadrature():
     assert est.shape == (2, 3)
 
 
+def test_per_pair_u_draws_fresh_samples_for_every_pair():
+    """Identical (s, g) pairs: one shared set of u gives identical estimates, fresh u per pair does not."""
+    pi = policy_depending_on_u1()
+    obs, x = torch.zeros(3, 4, 2), torch.full((3, 4, 2), 0.3)
+    log_x = ibol.beta_log_x(x)
+    shared = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=5, per_pair=False)
+    pair = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=5, per_pair=True)
+    assert torch.all(shared == shared[0, 0])
+    assert len(torch.unique(pair)) == pair.numel()  # 12 pairs, 12 different sets of u
+
+
+def xavier_bound(fan_in, fan_out):
+    return math.sqrt(6 / (fan_in + fan_out))
+
+
+def test_authors_init_is_xavier_uniform_with_zero_biases():
+    """SPEC 8c: Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's heads; the first layer
+    as one Linear on [s, c]; one bound per Beta head; x10 on the encoder mean's last layer; log-std bias log 0.1."""
+    torch.manual_seed(0)
+    obs, cond, act, hidden = 5, 2, 3, 64
+    pi = ibol.BetaPolicy(obs, cond, act, hidden, init="authors")
+    first = torch.cat([pi.fc_s.weight, pi.fc_c.weight], 1)  # (hidden, obs + cond)
+    for w, bound in ((first, xavier_bound(obs + cond, hidden)), (pi.fc2.weight, xavier_bound(hidden, hidden)),
+                     (pi.head.weight[:act], xavier_bound(hidden, act)), (pi.head.weight[act:], xavier_bound(hidden, act))):
+        assert w.abs().max() <= bound and w.abs().max() > 0.9 * bound  # uniform on [-bound, bound]
+        assert abs(w.std().item() - bound / math.sqrt(3)) < 0.15 * bound / math.sqrt(3)
+    assert all(torch.all(b == 0) for b in (pi.fc_s.bias, pi.fc2.bias, pi.head.bias))
+    enc = ibol.TrajectoryEncoder(obs, 2, hidden, init_std=0.1, mean_scale=10.0, init="authors")
+    for head in (enc.mean, enc.log_std):
+        for layer, (fi, fo) in zip((head[0], head[2]), ((2 * hidden, hidden), (hidden, hidden))):
+            assert layer.weight.abs().max() <= xavier_bound(fi, fo) and torch.all(layer.bias == 0)
+    last = xavier_bound(hidden, 2)
+    assert 0.9 * 10 * last < enc.mean[-1].weight.abs().max() <= 10 * last and torch.all(enc.mean[-1].bias == 0)
+    assert enc.log_std[-1].weight.abs().max() <= last
+    torch.testing.assert_close(enc.log_std[-1].bias, torch.full((2,), math.log(0.1)))
+    # PyTorch's default (--init torch) is a different rule: U(+-1/sqrt(fan_in)) with non-zero biases
+    old = ibol.BetaPolicy(obs, cond, act, hidden, init="torch")
+    assert old.fc2.weight.abs().max() <= 1 / math.sqrt(hidden) and old.fc2.bias.abs().sum() > 0
+
+
 def test_losses_on_a_batch_have_the_paper_signs():
     """With beta = lam = 0 and a constant return, the pi_s loss is -mean(sum_t log pi_s) * R."""
     torch.manual_seed(0)
@@ -172,6 +212,29 @@ def test_bad_input_is_a_one_line_error(tmp_path, args, message):
     assert message in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["corrupt.pt", "exists", "foreign.pt"]  # no run dir
+
+
+def test_learning_curve_has_one_line_per_evaluation(tmp_path):
+    run("ibol.py", "--epochs", "4", *SMALL, "--eval-every", "2", "--run-dir", "r", cwd=tmp_path)
+    points = [json.loads(line) for line in (tmp_path / "r" / "curve.jsonl").read_text().splitlines()]
+    assert [p["epoch"] for p in points] == [2, 4]
+    assert [p["env_steps"] for p in points] == [2 * 4 * 50, 4 * 4 * 50]  # epochs x trajectories x T
+    assert 0 < points[0]["train_seconds"] < points[1]["train_seconds"]
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert points[1]["low_bias_mi"] == m["low_bias"]["mi"] and points[1]["chance"] == m["paper"]["chance"]["mi"]
+
+
+def test_resume_of_a_checkpoint_from_before_the_init_flags(tmp_path):
+    """A checkpoint whose args lack init and marginal_u was trained with PyTorch's init and shared u."""
+    run("ibol.py", *TINY, "--init", "torch", "--marginal-u", "shared", "--run-dir", "r", cwd=tmp_path)
+    ckpt = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)
+    del ckpt["args"]["init"], ckpt["args"]["marginal_u"]
+    torch.save(ckpt, tmp_path / "r" / "old.pt")
+    (tmp_path / "r" / "checkpoint.pt").unlink()
+    run("ibol.py", "--resume", "r/old.pt", "--epochs", "3", cwd=tmp_path)
+    run("ibol.py", *SMALL, "--epochs", "3", "--init", "torch", "--marginal-u", "shared", "--run-dir", "u", cwd=tmp_path)
+    resumed, straight = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("r", "u"))
+    assert resumed == straight  # resumed as the run it was, not with the new defaults
 
 
 def test_resume_refuses_mismatched_or_finished_checkpoints(tmp_path):
