@@ -3,6 +3,7 @@
   python ablation.py ibol        # appendix J, figure 8: IBOL on PointEnv, beta x lambda, plus the no-u row
   python ablation.py baselines   # appendix J, figure 9: DIAYN, DADS, VALOR x alpha {1e1, 1e-1, 1e-3}, auto
   python ablation.py compare     # appendix E, F, I.6: IBOL and the baselines at equal budgets, over seeds
+  python ablation.py init        # SPEC 8c: IBOL with PyTorch's or the authors' init, u shared or per pair
   python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
 
 Each grid expands into runs of ibol.py, baselines/*.py or linearizer_sac.py with the flags of the paper's
@@ -109,6 +110,21 @@ def compare_grid(seeds, epochs=None):
                 epochs, group=method) for seed in seeds for method, script in scripts.items()]
 
 
+INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],  # this repo before
+                 "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
+                 "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}  # the code's
+
+
+def init_grid(seeds, epochs=None):
+    """IBOL on PointEnv with PyTorch's and the authors' initialization, and the marginal's u shared or drawn
+    per (s, g) pair (SPEC 8c): learning curves over seeds (600 epochs, evaluated every 100)."""
+    epochs = epochs or 600
+    every = str(max(epochs // 6, 1))
+    return [Run(f"ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
+                ["--env", "PointEnv", "--seed", str(seed), "--eval-every", every, *flags], epochs, group=name)
+            for seed in seeds for name, flags in INIT_VARIANTS.items()]
+
+
 def coverage_grid(seeds, epochs=None, env="Ant"):
     """Figure 6: linearizer coverage for the inner-product and Euclidean rewards and l in {1, 10, 100}."""
     runs = []
@@ -122,7 +138,7 @@ def coverage_grid(seeds, epochs=None, env="Ant"):
 
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
-         "coverage": (coverage_grid, (1, 2, 3, 4))}
+         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4))}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -384,6 +400,8 @@ def compose(grid: str, runs, out: str):
         return compose_traces(runs, out, "IBOL on PointEnv (appendix J, figure 8)", f"{prefix}_traces.png")
     if grid == "baselines":
         return compose_traces(runs, out, "baselines on PointEnv (appendix J, figure 9)", f"{prefix}_traces.png")
+    if grid == "init":
+        return compose_curves(runs, out, f"{prefix}_curves.png")
     if grid == "compare":
         curves = compose_curves(runs, out, f"{prefix}_curves.png")
         if curves:
@@ -397,10 +415,11 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("grid", choices=list(GRIDS), help="which figure to reproduce")
-    p.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (default: 1; compare 1 2 3; coverage 1-4)")
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="seeds (default: 1; compare and init 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
                    help="epochs of every run (default: ibol 500, baselines the scripts' defaults, compare "
-                        f"{COMPARE_EPOCHS}, coverage 800)")
+                        f"{COMPARE_EPOCHS}, init 600, coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")

@@ -651,7 +651,7 @@ def main(args: Args):
         print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
               f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
               f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  "
-              f"{time.time() - t0:.0f}s")
+              f"{time.time() - t0:.0f}s (evaluation {eval_seconds:.1f}s)")
     return run_dir
 
 

@@ -35,11 +35,48 @@ def test_baselines_grid_is_figure_9():
 
 def test_compare_and_coverage_grids():
     runs = ablation.compare_grid((1, 2, 3))
-    assert len(runs) == 12 and {r.epochs for r in runs} == {500}
+    assert len(runs) == 12 and {r.epochs for r in runs} == {ablation.COMPARE_EPOCHS}
     assert {r.group for r in runs} == {"IBOL", "DIAYN", "VALOR", "DADS"}
     cov = ablation.coverage_grid((1,))
     assert sorted((r.args[3], r.args[5]) for r in cov) == sorted(
         (rw, l) for rw in ("inner", "euclidean") for l in ("1", "10", "100"))
+
+
+def test_init_grid_and_the_compare_grid_evaluate_for_learning_curves():
+    runs = ablation.init_grid((1, 2))
+    assert len(runs) == 6 and {r.epochs for r in runs} == {600}
+    flags = {r.group: r.args[r.args.index("--init"):] for r in runs if r.name.endswith("_s1")}
+    assert flags == {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],
+                     "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
+                     "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}
+    assert all(r.args[r.args.index("--eval-every") + 1] == "100" for r in runs)
+    compare = ablation.compare_grid((1,), epochs=300)
+    assert all(r.args[r.args.index("--eval-every") + 1] == "30" for r in compare)
+
+
+def fake_curve(d, points, seed):
+    """curve.jsonl as metrics.evaluate_skills appends it: one line per evaluation."""
+    with open(os.path.join(d, "curve.jsonl"), "w") as f:
+        for epoch, mi in points:
+            f.write(json.dumps({"epoch": epoch, "env_steps": epoch * 3200, "train_seconds": epoch * 0.1 + seed,
+                                "low_bias_mi": mi + seed, "low_bias_chance": 0.01}) + "\n")
+
+
+def test_curve_composer_averages_seeds_at_each_evaluation(tmp_path):
+    runs = ablation.compare_grid((1, 2), epochs=20)
+    for i, r in enumerate(runs):
+        fake_run(tmp_path / r.name, epoch=20, seed=i)
+        fake_curve(tmp_path / r.name, [(10, 1.0), (20, 1.5)], seed=int(r.name[-1]) - 1)  # seeds 1, 2: +0, +1
+    with open(tmp_path / runs[0].name / "curve.jsonl", "a") as f:  # a resumed run repeats epoch 20: last wins
+        f.write(json.dumps({"epoch": 20, "env_steps": 64000, "train_seconds": 2.0, "low_bias_mi": 1.7,
+                            "low_bias_chance": 0.01}) + "\n")
+    ablation.compose("compare", runs, str(tmp_path))
+    assert os.path.getsize(tmp_path / "compare_curves.png") > 10_000
+    rows = (tmp_path / "compare_curves.md").read_text().splitlines()
+    (row10,) = [r for r in rows if r.startswith("| 10 | 32000 |")]
+    assert row10.split(" | ")[2] == "1.500 ± 0.500 (0.010), 0.0"  # IBOL: seeds at 1.0 and 2.0; 1.5 s = 0.0 min
+    (row20,) = [r for r in rows if r.startswith("| 20 | 64000 |")]
+    assert row20.split(" | ")[2].startswith("2.100 ± 0.400 (0.010)")  # 1.7 (the repeat) and 2.5
 
 
 def fake_run(d, epoch, seed=0):
