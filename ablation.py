@@ -58,8 +58,8 @@ def fmt(x: float) -> str:
 
 def ibol_grid(seeds, epochs=None):
     """Figure 8: rows lambda in {1.5, 0.45, 0.15} and the no-u row, columns beta in {2.25e-1, 2.25e-3, 0};
-    500 epochs by default (12 runs in about 25 minutes on two cores; appendix J trains 5e3)."""
-    epochs = epochs or 500
+    ibol.py's default 800 epochs (12 runs; appendix J trains 5e3)."""
+    epochs = epochs or 800
     runs = []
     for seed in seeds:
         for beta in (2.25e-1, 2.25e-3, 0.0):
@@ -418,7 +418,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="seeds (default: 1; compare and init 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
-                   help="epochs of every run (default: ibol 500, baselines the scripts' defaults, compare "
+                   help="epochs of every run (default: ibol 800, baselines the scripts' defaults, compare "
                         f"{COMPARE_EPOCHS}, init 600, coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")

@@ -17,11 +17,18 @@ fresh samples of u. With --no-u, pi_s is an LSTM policy over the history, log pi
 auxiliary term (appendix J, figure 8, fourth row; the authors' released code cannot run this variant).
 Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
 
-Small default (the paper's PointEnv settings but 2000 epochs, about 5 minutes on two CPU cores):
+Small default (the paper's PointEnv settings but 800 epochs, under 3 minutes on two CPU cores):
     python ibol.py --env PointEnv --beta 2.25e-3
-Paper settings (appendix J: 5e3 epochs, about 12 minutes):
+Paper settings (appendix J: 5e3 epochs, about 16 minutes):
     python ibol.py --env PointEnv --beta 2.25e-3 --epochs 5000
 Ablation grid of appendix J: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u.
+
+Initialization follows the authors' code ([code], SPEC 8c; --init torch keeps PyTorch's defaults): pi_s,
+pi_z and the encoder's mean and log-std heads have Xavier-uniform weights, U(+-sqrt(6 / (fan_in +
+fan_out))), and zero biases; the first layer of pi_s and pi_z is initialized as one Linear on [s, c], each
+Beta head (alpha, beta) as its own Linear(hidden, A); the encoder mean's last layer is that Xavier init x10
+and the log-std head's bias is log 0.1; the LSTMs keep PyTorch's init. The L samples of u for the marginal
+are drawn afresh for every (s, g) pair, as the code does (--marginal-u shared: one set for the batch).
 
 Where the appendix is silent and this file departs from the authors' code (each behind a flag):
 the marginal log pi_s(g|s) is estimated once per epoch under the sampling policy instead of before each
@@ -79,8 +86,8 @@ class Args:
     """torch CPU threads; 2 is 1.5x faster here for one run (benchmarks/ibol_epoch.py), use 1 per run when
     running several runs side by side"""
     epochs: Optional[int] = None
-    """training epochs (default: the env preset, 2000 on PointEnv to fit 6 minutes on 2 cores;
-    appendix J trains 5e3: --epochs 5000)"""
+    """training epochs (default: the env preset, 800 on PointEnv, under 3 minutes on 2 cores, chosen from the
+    learning curves of `python ablation.py init`; appendix J trains 5e3: --epochs 5000)"""
     num_trajectories: Optional[int] = None
     """trajectories sampled per epoch (appendix I.4: 64; default: the env preset)"""
     grad_steps: int = 4
@@ -149,7 +156,7 @@ class Args:
 # sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
 PRESETS = {
-    "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random"),
+    "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random"),
     **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
 PAPER = {

@@ -21,7 +21,7 @@ def test_ibol_grid_is_figure_8():
                                                        "--seed", "1"]
     assert cells[("no u (LSTM pi_s)", "beta = 0")][:5] == ["--env", "PointEnv", "--beta", "0.0", "--no-u"]
     assert {r.col for r in runs} == {"beta = 0.225", "beta = 0.00225", "beta = 0"}
-    assert runs[0].command("d", 1)[-6:] == ["--epochs", "500", "--threads", "1", "--run-dir", "d"]
+    assert runs[0].command("d", 1)[-6:] == ["--epochs", "800", "--threads", "1", "--run-dir", "d"]
 
 
 def test_baselines_grid_is_figure_9():
