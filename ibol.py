@@ -23,7 +23,8 @@ Paper settings (appendix J: 5e3 epochs, about 16 minutes):
     python ibol.py --env PointEnv --beta 2.25e-3 --epochs 5000
 Ablation grid of appendix J: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u.
 
-Initialization follows the authors' code ([code], SPEC 8c; --init torch keeps PyTorch's defaults): pi_s,
+Initialization follows the authors' code on PointEnv and with --paper ([code], SPEC 8c; --init torch gives
+PyTorch's defaults, which the small MuJoCo preset keeps, see PRESETS): pi_s,
 pi_z and the encoder's mean and log-std heads have Xavier-uniform weights, U(+-sqrt(6 / (fan_in +
 fan_out))), and zero biases; the first layer of pi_s and pi_z is initialized as one Linear on [s, c], each
 Beta head (alpha, beta) as its own Linear(hidden, A); the encoder mean's last layer is that Xavier init x10
@@ -115,9 +116,10 @@ class Args:
     """drop u: LSTM sampling policy, exact log pi_s, no auxiliary term (appendix J, figure 8 row 4)"""
     baseline: bool = False
     """subtract the batch-mean return in REINFORCE (an extra: the authors' code uses no baseline)"""
-    init: Literal["authors", "torch"] = "authors"
+    init: Optional[Literal["authors", "torch"]] = None
     """weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's
-    heads (SPEC 8c); torch = PyTorch's default Linear init (this repo before it followed the code)"""
+    heads (SPEC 8c); torch = PyTorch's default Linear init (default: the env preset, authors on PointEnv
+    and with --paper, torch for the small MuJoCo preset)"""
     marginal_u: Literal["pair", "shared"] = "pair"
     """u_j for the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code] iod.py:1092);
     shared = one set of L samples for the whole batch"""
@@ -154,15 +156,23 @@ class Args:
 # trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (the paper: 1e4 epochs of 64 at width 512
 # and lr 1e-4). The encoder sat at the prior (KL < 0.4) for all 300 epochs at lr 1e-4 and 500 at 3e-4: the
 # sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
-_MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema")
+# The small MuJoCo preset keeps PyTorch's init: it was tuned with it, and on the small Ant linearizer (seed 1,
+# 1 thread, N = 1000) the authors' init reached a low-bias I of only 0.58-0.74 (chance 0.52-0.63) at epochs
+# 100-400 against 0.87-1.11 (chance 0.53-0.65) with PyTorch's. On PointEnv the authors' init learns in a
+# third of the epochs (README, `python ablation.py init`); --paper uses it everywhere.
+_MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
+                     init="torch")
 PRESETS = {
-    "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random"),
+    "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random",
+                     init="authors"),
     **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4) for name in ("Ant", "HalfCheetah")},
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4) for name in ("Hopper", "Humanoid")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors")
+       for name in ("Ant", "HalfCheetah")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors")
+       for name in ("Hopper", "Humanoid")},
 }
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 

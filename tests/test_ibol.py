@@ -271,11 +271,13 @@ def test_presets_small_and_paper():
     small = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2"))
     assert (small.epochs, small.num_trajectories, small.hidden, small.lr) == (1000, 16, 64, 1e-3)
     assert (small.beta, small.lam, small.obs_norm) == (1e-2, 2.0, "ema")  # appendix I.4, kept
+    assert (small.init, small.marginal_u) == ("torch", "pair")  # the small MuJoCo preset keeps PyTorch's init
     paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
-    assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr) == (10_000, 64, 512, 1e-4)
+    assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr, paper.init) == (10_000, 64, 512, 1e-4, "authors")
     hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
     assert hopper.num_trajectories == 32
     point = ibol.resolve_args(ibol.Args(env="PointEnv", paper=True))
     assert (point.epochs, point.num_trajectories, point.hidden, point.lr, point.beta) == (5000, 64, 32, 3e-4, 2.25e-3)
+    assert point.init == "authors" and ibol.resolve_args(ibol.Args()).epochs == 800
     explicit = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True, lr=5e-4))
     assert explicit.lr == 5e-4  # a flag always wins over the preset

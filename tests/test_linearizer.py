@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+import ibol
 import pointenv
 from conftest import REPO, TINY_LIN, run
 
@@ -89,6 +90,7 @@ def test_checkpoint_loads_without_linearizer_sac(tiny_linearizer, tmp_path):
     code = f"""
 import sys, numpy as np, torch
 sys.path.insert(0, {str(REPO)!r})
+import ibol
 import pointenv
 policy, meta = pointenv.load_linearizer({str(tiny_linearizer / 'linearizer.pt2')!r}, "Ant")
 assert meta["env"] == "Ant" and meta["macro_step"] == 10 and meta["loc_dims"] == [0, 1]
@@ -231,5 +233,7 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
               cwd=tmp_path).stdout
     rates = [float(line.split(":")[-1].split()[0]) for line in out.splitlines() if "steps/s" in line]
     assert len(rates) == 7 and all(r > 0 for r in rates), out  # (a), (b), (c), 4 SAC rates
-    out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", cwd=tmp_path).stdout
-    assert "2000 epochs" in out and len([l for l in out.splitlines() if l.strip().startswith("1 ")]) == 2, out
+    out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", "--against", REPO, cwd=tmp_path).stdout
+    rows = [line for line in out.splitlines() if line.strip().startswith("1 ")]
+    assert f"{ibol.PRESETS['PointEnv']['epochs']} ep." in out and len(rows) == 4, out  # 3 cases + the other checkout
+    assert any(f"{REPO.name}: defaults" in r for r in rows) and all(r.count("%)") == 5 for r in rows), out
