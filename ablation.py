@@ -99,9 +99,9 @@ CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curve
 
 
 def compare_grid(seeds, epochs=None):
-    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default: IBOL's default
-    budget) and hence the same env steps (64 trajectories x 50 steps per epoch), each evaluated
-    CURVE_POINTS times for the learning curves."""
+    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default COMPARE_EPOCHS)
+    and hence the same env steps (64 trajectories x 50 steps per epoch), each evaluated CURVE_POINTS times
+    for the learning curves."""
     epochs = epochs or COMPARE_EPOCHS
     every = str(max(epochs // CURVE_POINTS, 1))
     scripts = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py",

@@ -157,8 +157,8 @@ class Args:
 # and lr 1e-4). The encoder sat at the prior (KL < 0.4) for all 300 epochs at lr 1e-4 and 500 at 3e-4: the
 # sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
 # The small MuJoCo preset keeps PyTorch's init: it was tuned with it, and on the small Ant linearizer (seed 1,
-# 1 thread, N = 1000) the authors' init reached a low-bias I of only 0.58-0.74 (chance 0.52-0.63) at epochs
-# 100-400 against 0.87-1.11 (chance 0.53-0.65) with PyTorch's. On PointEnv the authors' init learns in a
+# 1 thread, N = 1000) the authors' init reached a low-bias I of only 0.58-0.90 (chance 0.52-0.63) at epochs
+# 100-500 against 0.87-1.26 (chance 0.53-0.70) with PyTorch's. On PointEnv the authors' init learns in a
 # third of the epochs (README, `python ablation.py init`); --paper uses it everywhere.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
                      init="torch")
@@ -320,7 +320,7 @@ class LSTMBetaPolicy(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: int, init: str = "authors"):
         super().__init__()
-        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True)  # PyTorch's LSTM init, as the code's
+        self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True)  # PyTorch's init, as the code's LSTM modules
         self.head = nn.Linear(hidden, 2 * act_dim)
         if init == "authors":
             xavier_heads_(self.head, 2)
@@ -522,7 +522,7 @@ def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rn
 def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ r(z), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills, the protocol every script shares); `progress` (env_steps, train_seconds) goes
-    into metrics.json and the learning curve curve.jsonl."""
+    into the learning curve curve.jsonl, and env_steps also into metrics.json."""
     def rollout(z, rng, chunk):
         return rollout_skills(nets, env, torch.from_numpy(z), low, high, args.eval_sample, rng, chunk)
 
