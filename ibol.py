@@ -179,16 +179,18 @@ BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 
 # ----------------------------------------------------------------------------------------------------
 # helpers
-def fail(msg: str):
-    """A clear one-line error and exit status 2, instead of a traceback."""
+def fail(msg: str, status: int = 2):
+    """A clear one-line error and exit status 2 (bad input), instead of a traceback."""
     print(f"ibol.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
 
 
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    if pointenv.nonfinite_fields(args):
+        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -216,15 +218,19 @@ def atomic_save(obj, path: str):
 
 
 def load_checkpoint(path: str) -> dict:
-    if not os.path.isfile(path):
-        fail(f"no checkpoint at {path}")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for a truncated or foreign file
-        fail(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
-    if not isinstance(ckpt, dict) or ckpt.get("algo") != "ibol" or "model" not in ckpt:
-        fail(f"{path} is not an ibol.py checkpoint")
-    return ckpt
+        return pointenv.read_checkpoint(path, "ibol")
+    except ValueError as e:  # missing, truncated, or another script's
+        fail(str(e))
+
+
+def metrics_epoch(run_dir: str):
+    """The epoch of the run's last metrics.json, or None."""
+    try:
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return json.load(f).get("epoch")
+    except (OSError, ValueError):
+        return None
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -607,7 +613,7 @@ def main(args: Args):
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
                  f"{str(e).splitlines()[0][:200]}")
-        if start >= args.epochs:
+        if start > args.epochs or (start == args.epochs and metrics_epoch(run_dir) == start):
             fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = SummaryWriter(run_dir)
@@ -615,11 +621,18 @@ def main(args: Args):
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
                         "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
 
+    control = pointenv.RunControl("ibol.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
+    if ckpt is not None:
+        control.saved(args_path, start)
+
     def checkpoint(epoch):
+        control.check_weights(epoch, nets)  # so the checkpoint on disk always holds finite weights
         atomic_save({"algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
                      "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
                      "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}},
-                    os.path.join(run_dir, "checkpoint.pt"))
+                    ckpt_path)
+        control.saved(ckpt_path, epoch)
 
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
     bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="ibol", mininterval=1.0,
@@ -631,44 +644,64 @@ def main(args: Args):
     def train_seconds():
         return seconds_before + time.time() - t0 - eval_seconds
 
-    for epoch in bar:
-        batch = collect(args, env, nets, low, high)
-        for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
-            loss, info = ibol_losses(args, nets, batch, log_scale)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        done = epoch + 1
-        sps = (done - start) * steps_per_epoch / (time.time() - t0)
-        if done % 10 == 0 or done == args.epochs:
-            for k, v in info.items():
-                writer.add_scalar(k, v, done)
-            writer.add_scalar("charts/SPS", sps, done)
-            bar.set_postfix(ret=f"{info['losses/return']:.2f}", log_pi_z=f"{info['losses/log_pi_z']:.2f}",
-                            kl=f"{info['losses/kl_z']:.2f}", sps=f"{sps:.0f}", refresh=False)
-        if done % args.checkpoint_every == 0 or done == args.epochs:
-            checkpoint(done)
-        if done % args.eval_every == 0 or done == args.epochs:
-            t_eval = time.time()
-            result = evaluate(args, env, nets, low, high, run_dir, done, env_steps=done * steps_per_epoch,
-                              train_seconds=round(train_seconds(), 2))
-            eval_seconds += time.time() - t_eval
-            writer.add_scalar("metrics/I_Z_S", result["paper"]["mi"], done)
-            writer.add_scalar("metrics/I_Z_S_chance", result["paper"]["chance"]["mi"], done)
-            writer.add_scalar("metrics/SEPIN@1", result["paper"]["sepin@1"], done)
-            writer.add_scalar("metrics/WSEPIN", result["paper"]["wsepin"], done)
-            writer.add_scalar("metrics/I_Z_S_low_bias", result["low_bias"]["mi"], done)
+    def run_evaluation(done):
+        nonlocal eval_seconds
+        t_eval = time.time()
+        result = evaluate(args, env, nets, low, high, run_dir, done, env_steps=done * steps_per_epoch,
+                          train_seconds=round(train_seconds(), 2))
+        eval_seconds += time.time() - t_eval
+        writer.add_scalar("metrics/I_Z_S", result["paper"]["mi"], done)
+        writer.add_scalar("metrics/I_Z_S_chance", result["paper"]["chance"]["mi"], done)
+        writer.add_scalar("metrics/SEPIN@1", result["paper"]["sepin@1"], done)
+        writer.add_scalar("metrics/WSEPIN", result["paper"]["wsepin"], done)
+        writer.add_scalar("metrics/I_Z_S_low_bias", result["low_bias"]["mi"], done)
+        return result
+
+    try:
+        for epoch in bar:
+            batch = collect(args, env, nets, low, high)
+            done = epoch + 1
+            for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
+                loss, info = ibol_losses(args, nets, batch, log_scale)
+                control.check(done, info)  # a non-finite term stops the run before its backward pass
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+            sps = (done - start) * steps_per_epoch / (time.time() - t0)
+            if done % 10 == 0 or done == args.epochs:
+                for k, v in info.items():
+                    writer.add_scalar(k, v, done)
+                writer.add_scalar("charts/SPS", sps, done)
+                bar.set_postfix(ret=f"{info['losses/return']:.2f}", log_pi_z=f"{info['losses/log_pi_z']:.2f}",
+                                kl=f"{info['losses/kl_z']:.2f}", sps=f"{sps:.0f}", refresh=False)
+            saved = done % args.checkpoint_every == 0 or done == args.epochs
+            if saved:
+                checkpoint(done)
+            if done % args.eval_every == 0 or done == args.epochs:
+                result = run_evaluation(done)
+            if control.stop and done < args.epochs:  # Ctrl-C or SIGTERM: end at this epoch boundary
+                if not saved:
+                    checkpoint(done)
+                bar.close()
+                control.stopped(done)
+        if result is None:  # resumed from the last checkpoint of a run stopped during its final evaluation
+            result = run_evaluation(args.epochs)
+    except pointenv.WorkerDied as e:
+        bar.close()
+        if control.stop:  # a signal sent to the whole process group stopped the workers too
+            control.exit(128 + control.signum, f"stopped during an epoch whose workers got the signal too ({e})")
+        control.exit(1, f"error: {e}")
+    control.close()
     writer.close()
     bar.close()
     env.close()
     if args.capture_video:
         print(f"wrote {capture_video(args, nets, low, high, run_dir)}")
-    if result is not None:
-        p, lb = result["paper"], result["low_bias"]
-        print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
-              f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
-              f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  "
-              f"{time.time() - t0:.0f}s (evaluation {eval_seconds:.1f}s)")
+    p, lb = result["paper"], result["low_bias"]
+    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
+          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
+          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  "
+          f"{time.time() - t0:.0f}s (evaluation {eval_seconds:.1f}s)")
     return run_dir
 
 

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
+import signal
 import sys
 
 import gymnasium as gym
@@ -164,6 +166,97 @@ def make_batch_env(name: str, seed: int, linearizer: str | None = None, workers:
 
 
 # ----------------------------------------------------------------------------------------------------
+# run control: how every training script stops, resumes and refuses bad input (the same in each script)
+def nonfinite_fields(args) -> list[str]:
+    """The float fields of a script's Args that are NaN or infinite, as flags (--lr, ...)."""
+    return [f"--{k.replace('_', '-')}" for k, v in vars(args).items() if isinstance(v, float) and not math.isfinite(v)]
+
+
+def read_checkpoint(path: str, algo: str) -> dict:
+    """A training script's checkpoint.pt; ValueError (one line) for a missing, corrupt or foreign file."""
+    import torch
+
+    if not os.path.isfile(path):
+        raise ValueError(f"no checkpoint at {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for a truncated or foreign file
+        raise ValueError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
+    if not isinstance(ckpt, dict) or "model" not in ckpt or "args" not in ckpt:
+        raise ValueError(f"{path} is not a checkpoint of this repo's scripts")
+    if ckpt.get("algo") != algo:
+        raise ValueError(f"{path} is a checkpoint of {ckpt.get('algo')!r}, not of {algo!r}")
+    return ckpt
+
+
+class RunControl:
+    """Ends a training run that cannot go on, the same way in every script, never losing the last checkpoint.
+
+    - Ctrl-C (SIGINT) and SIGTERM only set `stop`. The script finishes the epoch, writes its checkpoint and
+      calls `stopped(epoch)`: a line with the exact --resume command, exit status 128 + signal (130, 143).
+      A second signal exits at once; the last checkpoint on disk stays.
+    - `check(epoch, terms)`: the first non-finite loss term ends the run (exit 1) before its backward pass.
+    - `check_weights(epoch, modules)` before every checkpoint: non-finite weights are never written, so the
+      checkpoint on disk is always the last one with finite weights.
+    - `exit(status, message)`: any other failure (a worker that died), with the last checkpoint's resume line.
+    """
+
+    def __init__(self, script: str):
+        self.script, self.signum, self.checkpoint = script, None, None  # checkpoint: (path, epoch)
+        self._previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _on_signal(self, signum, frame):
+        name = signal.Signals(signum).name
+        if self.signum is not None:  # os.write: safe inside a handler, unlike print
+            os.write(2, f"\n{self.script}: second {name}: stopping now; {self.last()}\n".encode())
+            os._exit(128 + signum)
+        self.signum = signum
+        os.write(2, f"\n{self.script}: {name}: stopping after this epoch, with a checkpoint "
+                    f"(send it again to stop at once)\n".encode())
+
+    @property
+    def stop(self) -> bool:
+        return self.signum is not None
+
+    def saved(self, path: str, epoch: int):
+        self.checkpoint = (path, epoch)
+
+    def last(self) -> str:
+        if self.checkpoint is None:
+            return "no checkpoint was written yet"
+        path, epoch = self.checkpoint
+        return f"last checkpoint {path} (epoch {epoch}); resume with: python {sys.argv[0]} --resume {path}"
+
+    def exit(self, status: int, message: str):
+        self.close()
+        print(f"{self.script}: {message}; {self.last()}", file=sys.stderr, flush=True)
+        sys.exit(status)
+
+    def stopped(self, epoch: int):
+        self.exit(128 + self.signum, f"stopped by {signal.Signals(self.signum).name} after epoch {epoch}")
+
+    def check(self, epoch: int, terms: dict):
+        bad = [f"{k} = {v}" for k, v in terms.items() if not math.isfinite(v)]
+        if bad:
+            self.exit(1, f"error: non-finite loss at epoch {epoch} ({', '.join(bad)}), stopped before its "
+                         "gradient step; nothing of this epoch is saved")
+
+    def check_weights(self, epoch: int, modules: dict):
+        import torch
+
+        for k, m in modules.items():
+            tensors = m.state_dict().values() if hasattr(m, "state_dict") else [m]
+            if not all(bool(torch.isfinite(t).all()) for t in tensors if t.is_floating_point()):
+                self.exit(1, f"error: non-finite weights in {k} after epoch {epoch}; not written")
+
+    def close(self):
+        """Give the signals back to their previous handlers (the end of main, or a script run in-process)."""
+        for s, h in self._previous.items():
+            signal.signal(s, h)
+        self._previous = {}
+
+
+# ----------------------------------------------------------------------------------------------------
 # MuJoCo (appendix I.2) and the linearizer checkpoint (appendix H, SPEC section 4)
 def make_mujoco(name: str, horizon: int | None = None) -> gym.Env:
     """gymnasium's v5 env with the authors' observations (obs dims 29/18/12/47) and horizon T."""
@@ -239,43 +332,60 @@ def record_video(name: str, checkpoint: str, goal_fns, path: str, steps: int | N
 
 
 def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int):
-    """A worker process: steps a batch of MuJoCo envs under the frozen linearizer (or random actions)."""
+    """A worker process: steps a batch of MuJoCo envs under the frozen linearizer (or random actions).
+
+    Every reply is ("ok", payload) or ("error", one line); Ctrl-C is left to the main process (a terminal
+    sends it to the whole process group), and a closed pipe (the main process gone) ends the worker quietly.
+    """
+    import signal
+
     import torch
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
-    policy = load_linearizer(checkpoint, name)[0] if checkpoint else None
-    loc = list(MUJOCO[name]["loc_dims"])
-    envs, obs, done = [], None, None
-    while True:
-        cmd, data = conn.recv()
-        if cmd == "reset":  # data: one seed per env
-            while len(envs) < len(data):
-                envs.append(make_mujoco(name))
-            for e, s in zip(envs, data):
-                e.action_space.seed(int(s))  # the random-action baseline is seeded too
-            obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
-            done = np.zeros(len(data), bool)
-            conn.send(obs)
-        elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done
-            goals = torch.as_tensor(data, dtype=torch.float32)
-            trace = np.repeat(obs[:, None, loc], macro_step, 1)
-            for k in range(macro_step):
-                live = np.flatnonzero(~done)
-                if len(live) == 0:
-                    break
-                if policy is None:
-                    actions = [envs[i].action_space.sample() for i in live]
-                else:
-                    with torch.no_grad():
-                        actions = policy(torch.as_tensor(obs[live]), goals[live]).numpy()
-                for i, a in zip(live, actions):
-                    o, _, term, trunc, _ = envs[i].step(a)
-                    obs[i], done[i] = o, term or trunc
-                trace[:, k:] = obs[:, None, loc]
-            conn.send((obs.copy(), trace, done.copy()))
-        elif cmd == "close":
-            conn.close()
-            return
+    try:
+        policy = load_linearizer(checkpoint, name)[0] if checkpoint else None
+        loc = list(MUJOCO[name]["loc_dims"])
+        envs, obs, done = [], None, None
+        while True:
+            cmd, data = conn.recv()
+            if cmd == "reset":  # data: one seed per env
+                while len(envs) < len(data):
+                    envs.append(make_mujoco(name))
+                for e, s in zip(envs, data):
+                    e.action_space.seed(int(s))  # the random-action baseline is seeded too
+                obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
+                done = np.zeros(len(data), bool)
+                conn.send(("ok", obs))
+            elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done
+                goals = torch.as_tensor(data, dtype=torch.float32)
+                trace = np.repeat(obs[:, None, loc], macro_step, 1)
+                for k in range(macro_step):
+                    live = np.flatnonzero(~done)
+                    if len(live) == 0:
+                        break
+                    if policy is None:
+                        actions = [envs[i].action_space.sample() for i in live]
+                    else:
+                        with torch.no_grad():
+                            actions = policy(torch.as_tensor(obs[live]), goals[live]).numpy()
+                    for i, a in zip(live, actions):
+                        o, _, term, trunc, _ = envs[i].step(a)
+                        obs[i], done[i] = o, term or trunc
+                    trace[:, k:] = obs[:, None, loc]
+                conn.send(("ok", (obs.copy(), trace, done.copy())))
+            elif cmd == "close":
+                conn.close()
+                return
+    except (EOFError, OSError, KeyboardInterrupt):  # the main process is gone or going
+        return
+    except Exception as e:  # reported by the main process as one line
+        conn.send(("error", f"{type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''}"))
+        sys.exit(1)
+
+
+class WorkerDied(RuntimeError):
+    """A LinearizedBatch worker process ended or failed; the message is one line naming it."""
 
 
 class LinearizedBatch:
@@ -316,25 +426,63 @@ class LinearizedBatch:
             p = ctx.Process(target=_linearized_worker, args=(child, name, checkpoint, self.macro_step),
                             daemon=True)
             p.start()
+            child.close()  # only the worker holds its end now, so its death reads as end-of-file here
             self._conns.append(parent)
             self._procs.append(p)
         self._split = None
 
+    def _died(self, i: int, why: str = "") -> WorkerDied:
+        """The one-line error for worker i, with its exit code once the process is gone (negative: the
+        signal that killed it); the other workers are stopped."""
+        p, n = self._procs[i], len(self._procs)
+        p.join(timeout=2)
+        code = p.exitcode
+        how = ("still running" if code is None else
+               f"exit code {code}, killed by signal {-code}" if code < 0 else f"exit code {code}")
+        self.close(force=True)
+        return WorkerDied(f"{self.name} worker {i + 1} of {n} (pid {p.pid}) died ({how})"
+                          + (f": {why}" if why else ""))
+
+    def _send(self, i: int, msg):
+        try:
+            self._conns[i].send(msg)
+        except OSError:  # BrokenPipeError: the worker is gone
+            raise self._died(i) from None
+
+    def _recv(self, i: int):
+        try:
+            status, payload = self._conns[i].recv()
+        except (EOFError, OSError):  # the worker died while we waited: end of file at once
+            raise self._died(i) from None
+        if status == "error":
+            raise self._died(i, payload)
+        return payload
+
     def reset(self, n: int) -> np.ndarray:
         seeds = self.np_random.integers(0, 2**31 - 1, n)
         self._split = np.array_split(np.arange(n), len(self._conns))
-        for c, idx in zip(self._conns, self._split):
-            c.send(("reset", seeds[idx]))
-        return np.concatenate([c.recv() for c in self._conns])
+        for i, idx in enumerate(self._split):
+            self._send(i, ("reset", seeds[idx]))
+        return np.concatenate([self._recv(i) for i in range(len(self._conns))])
 
     def step(self, goals: np.ndarray) -> np.ndarray:
-        for c, idx in zip(self._conns, self._split):
-            c.send(("step", np.asarray(goals, np.float32)[idx]))
-        obs, trace, done = zip(*[c.recv() for c in self._conns])
+        for i, idx in enumerate(self._split):
+            self._send(i, ("step", np.asarray(goals, np.float32)[idx]))
+        obs, trace, done = zip(*[self._recv(i) for i in range(len(self._conns))])
         self.trace, self.done = np.concatenate(trace), np.concatenate(done)
         return np.concatenate(obs)
 
-    def close(self):
+    def close(self, force: bool = False):
+        """Stop the workers (force: kill them without asking, after one has died)."""
         for c, p in zip(self._conns, self._procs):
-            c.send(("close", None))
-            p.join(timeout=5)
+            if not force and p.is_alive():
+                try:
+                    c.send(("close", None))
+                    p.join(timeout=5)
+                except OSError:
+                    pass
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=2)
+            c.close()
+        self._conns, self._procs = [], []

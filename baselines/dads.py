@@ -123,6 +123,9 @@ class Args:
     """epochs between (atomic) checkpoints; the last epoch always writes one"""
     run_dir: Optional[str] = None
     """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint.pt (replay buffer included) with its saved args (only --epochs may change);
+    bit-exact with the uninterrupted run"""
 
 
 _MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, alpha=1e-3, obs_norm="ema")
@@ -138,14 +141,16 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 # ----------------------------------------------------------------------------------------------------
 # helpers (the same as ibol.py's, so that this file runs alone)
-def fail(msg: str):
+def fail(msg: str, status: int = 2):
     print(f"dads.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
 
 
 def resolve_args(args: Args) -> Args:
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    if pointenv.nonfinite_fields(args):
+        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -367,18 +372,29 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
+    ckpt, ckpt_in = None, args.resume
+    if ckpt_in:  # the saved args, with --epochs as the only change
+        try:
+            ckpt, epochs = pointenv.read_checkpoint(ckpt_in, "dads"), args.epochs
+            args = Args(**ckpt["args"])
+        except (ValueError, TypeError) as e:
+            fail(str(e))
+        args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
     try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
     except ValueError as e:
         fail(str(e))
-    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    if os.path.exists(run_dir):
-        env.close()
-        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-    os.makedirs(run_dir)
-    with open(os.path.join(run_dir, "args.json"), "w") as f:
-        json.dump(vars(args), f, indent=1)
+    if ckpt is not None:
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
+    else:
+        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        if os.path.exists(run_dir):
+            env.close()
+            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+        os.makedirs(run_dir)
+        with open(os.path.join(run_dir, "args.json"), "w") as f:
+            json.dump(vars(args), f, indent=1)
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -409,98 +425,147 @@ def main(args: Args):
     buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
               (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
     buf_n = buf_i = 0
+    models = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "dynamics": dyn, "obs_norm": norm}
+    optimizers = {"q": q_opt, "pi": pi_opt, "dynamics": d_opt, "alpha": a_opt}
+    control = pointenv.RunControl("dads.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
+    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
+        try:
+            for k, m in models.items():
+                m.load_state_dict(ckpt["model"][k])
+            for k, o in optimizers.items():
+                o.load_state_dict(ckpt["optimizer"][k])
+            with torch.no_grad():
+                log_alpha.copy_(ckpt["model"]["log_alpha"])
+            buf_n, buf_i = ckpt["buffer_n"], ckpt["buffer_i"]
+            for k, v in buffer.items():
+                v[:buf_n] = ckpt["buffer"][k]
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
+                 f"{str(e).splitlines()[0][:200]}")
+        if start >= args.epochs:
+            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+        control.saved(ckpt_in, start)
+
+    def checkpoint(epoch):
+        control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
+        atomic_save({"algo": "dads", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+                     "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
+                     "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
+                     "buffer": {k: v[:buf_n].clone() for k, v in buffer.items()}, "buffer_n": buf_n, "buffer_i": buf_i,
+                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}}, ckpt_path)
+        control.saved(ckpt_path, epoch)
+
+    def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
+        return seconds_before + time.time() - t0 - eval_seconds
+
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters",
-                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    if start == 0:
+        writer.add_text("hyperparameters",
+                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = tqdm(range(args.epochs), desc="dads", mininterval=1.0, disable=None)
+    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="dads", mininterval=1.0,
+               disable=None)
     t0, result, info = time.time(), None, {}
-    eval_seconds = 0.0  # excluded from the learning curves' training wall-clock
-    for epoch in bar:
-        states, z, xs, alive = collect(args, env, pi, norm, low, high)
-        if args.obs_norm == "ema":
-            norm.update(states, args.ema_rate)
-        horizon = xs.shape[1]
-        done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
-        done[:, :-1] = alive[:, :-1] - alive[:, 1:]
-        keep = alive.reshape(-1) > 0
-        new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
-               "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
-               "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
-        m = int(keep.sum())
-        idx = (torch.arange(m) + buf_i) % args.buffer_size
-        for k, v in new.items():
-            buffer[k][idx] = v[keep]
-        buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
+    eval_seconds = 0.0
+    try:
+        for epoch in bar:
+            states, z, xs, alive = collect(args, env, pi, norm, low, high)
+            if args.obs_norm == "ema":
+                norm.update(states, args.ema_rate)
+            horizon = xs.shape[1]
+            done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
+            done[:, :-1] = alive[:, :-1] - alive[:, 1:]
+            keep = alive.reshape(-1) > 0
+            new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
+                   "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
+                   "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
+            m = int(keep.sum())
+            idx = (torch.arange(m) + buf_i) % args.buffer_size
+            for k, v in new.items():
+                buffer[k][idx] = v[keep]
+            buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
 
-        def minibatch(j):
-            b = {k: v[j] for k, v in buffer.items()}
-            b["done"] = b["done"].squeeze(-1)
-            b["pi_obs"], b["dyn_obs"] = views(args, env, norm, b["obs"])
-            b["pi_next"], dyn_next = views(args, env, norm, b["next"])
-            b["dyn_ds"] = dyn_next - b["dyn_obs"]  # ds of the normalized states (its BatchNorm rescales it)
-            return b
+            def minibatch(j):
+                b = {k: v[j] for k, v in buffer.items()}
+                b["done"] = b["done"].squeeze(-1)
+                b["pi_obs"], b["dyn_obs"] = views(args, env, norm, b["obs"])
+                b["pi_next"], dyn_next = views(args, env, norm, b["next"])
+                b["dyn_ds"] = dyn_next - b["dyn_obs"]  # ds of the normalized states (its BatchNorm rescales it)
+                return b
 
-        for _ in range(args.dynamics_steps):  # skill dynamics: maximize log q(ds | s, z), BatchNorm in train mode
-            b = minibatch(torch.randint(0, buf_n, (args.batch_size,)))
-            d_loss = -dyn.log_prob(b["dyn_obs"], b["z"], b["dyn_ds"]).mean()
-            d_opt.zero_grad()
-            d_loss.backward()
-            d_opt.step()
-        # Rewards under the updated dynamics, which stays fixed during the SAC steps: each transition the
-        # epoch's minibatches draw is relabelled once (the same rewards as relabelling every minibatch,
-        # up to the draw of the z_l), in chunks of one minibatch.
-        idx = torch.randint(0, buf_n, (args.grad_steps, args.batch_size))
-        rows, where = torch.unique(idx, return_inverse=True)
-        rewards = torch.cat([dads_reward(dyn, b["dyn_obs"], b["z"], b["dyn_ds"], args.num_prior_samples)
-                             for b in map(minibatch, rows.split(args.batch_size))])
-        for step in range(args.grad_steps):
-            b = minibatch(idx[step])
-            reward = rewards[where[step]]
-            alpha = log_alpha.exp().detach()
-            q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
-            q_opt.zero_grad()
-            q_loss.backward()
-            q_opt.step()
-            pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
-            pi_opt.zero_grad()
-            pi_loss.backward()
-            pi_opt.step()
-            if args.autotune:
-                a_loss = -(log_alpha * (logp + target_entropy)).mean()
-                a_opt.zero_grad()
-                a_loss.backward()
-                a_opt.step()
-            soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-        done_epochs = epoch + 1
-        if done_epochs % 10 == 0 or done_epochs == args.epochs:
-            sps = done_epochs * steps_per_epoch / (time.time() - t0)
-            info = {"losses/dynamics": d_loss.item(), "losses/q": q_loss.item(), "losses/policy": pi_loss.item(),
-                    "losses/alpha": log_alpha.exp().item(), "losses/log_pi": logp.mean().item(),
-                    "charts/reward": reward.mean().item(), "charts/SPS": sps}
-            for k, v in info.items():
-                writer.add_scalar(k, v, done_epochs)
-            bar.set_postfix(reward=f"{info['charts/reward']:.2f}", alpha=f"{info['losses/alpha']:.3g}",
-                            sps=f"{sps:.0f}", refresh=False)
-        if done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs:
-            atomic_save({"algo": "dads", "args": vars(args), "epoch": done_epochs,
-                         "model": {"pi": pi.state_dict(), "q1": q1.state_dict(), "q2": q2.state_dict(),
-                                   "q1_t": q1_t.state_dict(), "q2_t": q2_t.state_dict(), "dynamics": dyn.state_dict(),
-                                   "obs_norm": norm.state_dict(), "log_alpha": log_alpha.detach()},
-                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(),
-                                       "dynamics": d_opt.state_dict(),
-                                       "alpha": a_opt.state_dict()}},
-                        os.path.join(run_dir, "checkpoint.pt"))
-        if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-            t_eval = time.time()
-            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                              env_steps=done_epochs * steps_per_epoch,
-                              train_seconds=round(t_eval - t0 - eval_seconds, 2))
-            eval_seconds += time.time() - t_eval
-            for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
-                         ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
-                         ("I_Z_S_low_bias", result["low_bias"]["mi"])):
-                writer.add_scalar(f"metrics/{k}", v, done_epochs)
+            done_epochs = epoch + 1
+            for _ in range(args.dynamics_steps):  # skill dynamics: maximize log q(ds | s, z), BatchNorm in train mode
+                b = minibatch(torch.randint(0, buf_n, (args.batch_size,)))
+                d_loss = -dyn.log_prob(b["dyn_obs"], b["z"], b["dyn_ds"]).mean()
+                control.check(done_epochs, {"losses/dynamics": d_loss.item()})  # before any backward pass
+                d_opt.zero_grad()
+                d_loss.backward()
+                d_opt.step()
+            # Rewards under the updated dynamics, which stays fixed during the SAC steps: each transition the
+            # epoch's minibatches draw is relabelled once (the same rewards as relabelling every minibatch,
+            # up to the draw of the z_l), in chunks of one minibatch.
+            idx = torch.randint(0, buf_n, (args.grad_steps, args.batch_size))
+            rows, where = torch.unique(idx, return_inverse=True)
+            rewards = torch.cat([dads_reward(dyn, b["dyn_obs"], b["z"], b["dyn_ds"], args.num_prior_samples)
+                                 for b in map(minibatch, rows.split(args.batch_size))])
+            for step in range(args.grad_steps):
+                b = minibatch(idx[step])
+                reward = rewards[where[step]]
+                alpha = log_alpha.exp().detach()
+                q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
+                control.check(done_epochs, {"losses/q": q_loss.item()})
+                q_opt.zero_grad()
+                q_loss.backward()
+                q_opt.step()
+                pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
+                control.check(done_epochs, {"losses/policy": pi_loss.item()})
+                pi_opt.zero_grad()
+                pi_loss.backward()
+                pi_opt.step()
+                if args.autotune:
+                    a_loss = -(log_alpha * (logp + target_entropy)).mean()
+                    control.check(done_epochs, {"losses/alpha_loss": a_loss.item()})
+                    a_opt.zero_grad()
+                    a_loss.backward()
+                    a_opt.step()
+                soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+            if done_epochs % 10 == 0 or done_epochs == args.epochs:
+                sps = (done_epochs - start) * steps_per_epoch / (time.time() - t0)
+                info = {"losses/dynamics": d_loss.item(), "losses/q": q_loss.item(), "losses/policy": pi_loss.item(),
+                        "losses/alpha": log_alpha.exp().item(), "losses/log_pi": logp.mean().item(),
+                        "charts/reward": reward.mean().item(), "charts/SPS": sps}
+                for k, v in info.items():
+                    writer.add_scalar(k, v, done_epochs)
+                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", alpha=f"{info['losses/alpha']:.3g}",
+                                sps=f"{sps:.0f}", refresh=False)
+            saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
+            if saved:
+                checkpoint(done_epochs)
+            if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
+                t_eval = time.time()
+                result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
+                                  env_steps=done_epochs * steps_per_epoch,
+                                  train_seconds=round(train_seconds(), 2))
+                eval_seconds += time.time() - t_eval
+                for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
+                             ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
+                             ("I_Z_S_low_bias", result["low_bias"]["mi"])):
+                    writer.add_scalar(f"metrics/{k}", v, done_epochs)
+            if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
+                if not saved:
+                    checkpoint(done_epochs)
+                bar.close()
+                control.stopped(done_epochs)
+    except pointenv.WorkerDied as e:
+        bar.close()
+        if control.stop:  # a signal sent to the whole process group stopped the workers too
+            control.exit(128 + control.signum, f"stopped during an epoch whose workers got the signal too ({e})")
+        control.exit(1, f"error: {e}")
+    control.close()
     writer.close()
     bar.close()
     env.close()

@@ -111,6 +111,9 @@ class Args:
     """epochs between (atomic) checkpoints; the last epoch always writes one"""
     run_dir: Optional[str] = None
     """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint.pt with its saved args (only --epochs may change);
+    bit-exact with the uninterrupted run"""
 
 
 _MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, decoder_stride=1, obs_norm="ema")
@@ -126,14 +129,16 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 # ----------------------------------------------------------------------------------------------------
 # helpers (the same as ibol.py's, so that this file runs alone)
-def fail(msg: str):
+def fail(msg: str, status: int = 2):
     print(f"valor.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
 
 
 def resolve_args(args: Args) -> Args:
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
+    if pointenv.nonfinite_fields(args):
+        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -240,7 +245,7 @@ def valor_losses(args, pi, decoder, batch):
     a, b = pi(batch["obs"], batch["z"].unsqueeze(1).expand(-1, batch["obs"].shape[1], -1)).chunk(2, -1)
     dist = torch.distributions.Beta(a, b, validate_args=False)
     log_pi = dist.log_prob(batch["x"]).sum(-1) * batch["alive"]  # (N, T)
-    entropy = (dist.entropy() - math.log(2.0)).sum(-1) * batch["alive"]  # of the action in [-1, 1], (N, T)
+    entropy = (dist.entropy() + math.log(2.0)).sum(-1) * batch["alive"]  # of y = 2x - 1: H(y) = H(x) + log 2
     mean, std = decoder(batch["dec_in"])
     log_q = log_normal(batch["z"], mean, std)  # (N,)
     ret = log_q.detach()  # the terminal reward, the return of every step (no discount)
@@ -320,18 +325,29 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
+    ckpt, ckpt_in = None, args.resume
+    if ckpt_in:  # the saved args, with --epochs as the only change
+        try:
+            ckpt, epochs = pointenv.read_checkpoint(ckpt_in, "valor"), args.epochs
+            args = Args(**ckpt["args"])
+        except (ValueError, TypeError) as e:
+            fail(str(e))
+        args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
     try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
     except ValueError as e:
         fail(str(e))
-    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    if os.path.exists(run_dir):
-        env.close()
-        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-    os.makedirs(run_dir)
-    with open(os.path.join(run_dir, "args.json"), "w") as f:
-        json.dump(vars(args), f, indent=1)
+    if ckpt is not None:
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
+    else:
+        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        if os.path.exists(run_dir):
+            env.close()
+            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+        os.makedirs(run_dir)
+        with open(os.path.join(run_dir, "args.json"), "w") as f:
+            json.dump(vars(args), f, indent=1)
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -352,46 +368,88 @@ def main(args: Args):
     decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
 
+    models = {"pi": pi, "decoder": decoder, "obs_norm": norm}
+    control = pointenv.RunControl("valor.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
+    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, random streams
+        try:
+            for k, m in models.items():
+                m.load_state_dict(ckpt["model"][k])
+            optimizer.load_state_dict(ckpt["optimizer"])
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
+                 f"{str(e).splitlines()[0][:200]}")
+        if start >= args.epochs:
+            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+        control.saved(ckpt_in, start)
+
+    def checkpoint(epoch):
+        control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
+        atomic_save({"algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+                     "model": {k: m.state_dict() for k, m in models.items()},
+                     "optimizer": optimizer.state_dict(),
+                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}}, ckpt_path)
+        control.saved(ckpt_path, epoch)
+
+    def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
+        return seconds_before + time.time() - t0 - eval_seconds
+
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters",
-                    "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    if start == 0:
+        writer.add_text("hyperparameters",
+                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = tqdm(range(args.epochs), desc="valor", mininterval=1.0, disable=None)
+    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="valor", mininterval=1.0,
+               disable=None)
     t0, result, info = time.time(), None, {}
-    eval_seconds = 0.0  # excluded from the learning curves' training wall-clock
-    for epoch in bar:
-        states, z, xs, alive = collect(args, env, pi, norm, low, high)
-        if args.obs_norm == "ema":
-            norm.update(states, args.ema_rate)
-        pi_obs, dec_obs = views(args, env, norm, states)
-        batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
-        for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
-            loss, info = valor_losses(args, pi, decoder, batch)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-        done_epochs = epoch + 1
-        if done_epochs % 10 == 0 or done_epochs == args.epochs:
-            sps = done_epochs * steps_per_epoch / (time.time() - t0)
-            info["charts/SPS"] = sps
-            for k, v in info.items():
-                writer.add_scalar(k, v, done_epochs)
-            bar.set_postfix(reward=f"{info['charts/reward']:.2f}", sps=f"{sps:.0f}", refresh=False)
-        if done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs:
-            atomic_save({"algo": "valor", "args": vars(args), "epoch": done_epochs,
-                         "model": {"pi": pi.state_dict(), "decoder": decoder.state_dict(),
-                                   "obs_norm": norm.state_dict()},
-                         "optimizer": optimizer.state_dict()}, os.path.join(run_dir, "checkpoint.pt"))
-        if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-            t_eval = time.time()
-            result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                              env_steps=done_epochs * steps_per_epoch,
-                              train_seconds=round(t_eval - t0 - eval_seconds, 2))
-            eval_seconds += time.time() - t_eval
-            for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
-                         ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
-                         ("I_Z_S_low_bias", result["low_bias"]["mi"])):
-                writer.add_scalar(f"metrics/{k}", v, done_epochs)
+    eval_seconds = 0.0
+    try:
+        for epoch in bar:
+            states, z, xs, alive = collect(args, env, pi, norm, low, high)
+            if args.obs_norm == "ema":
+                norm.update(states, args.ema_rate)
+            pi_obs, dec_obs = views(args, env, norm, states)
+            batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
+            done_epochs = epoch + 1
+            for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
+                loss, info = valor_losses(args, pi, decoder, batch)
+                control.check(done_epochs, info)  # a non-finite term stops the run before its backward pass
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+            if done_epochs % 10 == 0 or done_epochs == args.epochs:
+                sps = (done_epochs - start) * steps_per_epoch / (time.time() - t0)
+                info["charts/SPS"] = sps
+                for k, v in info.items():
+                    writer.add_scalar(k, v, done_epochs)
+                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", sps=f"{sps:.0f}", refresh=False)
+            saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
+            if saved:
+                checkpoint(done_epochs)
+            if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
+                t_eval = time.time()
+                result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
+                                  env_steps=done_epochs * steps_per_epoch,
+                                  train_seconds=round(train_seconds(), 2))
+                eval_seconds += time.time() - t_eval
+                for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
+                             ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
+                             ("I_Z_S_low_bias", result["low_bias"]["mi"])):
+                    writer.add_scalar(f"metrics/{k}", v, done_epochs)
+            if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
+                if not saved:
+                    checkpoint(done_epochs)
+                bar.close()
+                control.stopped(done_epochs)
+    except pointenv.WorkerDied as e:
+        bar.close()
+        if control.stop:  # a signal sent to the whole process group stopped the workers too
+            control.exit(128 + control.signum, f"stopped during an epoch whose workers got the signal too ({e})")
+        control.exit(1, f"error: {e}")
+    control.close()
     writer.close()
     bar.close()
     env.close()
