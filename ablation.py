@@ -10,20 +10,26 @@ Each grid expands into runs of ibol.py, baselines/*.py or linearizer_sac.py with
 figure, written to OUT/NAME (default runs/ablation/GRID/NAME). Runs go to --workers local processes (one
 torch thread each), or with --ray ADDRESS to an existing Ray cluster (`ray` is imported only then; the
 run directories come back as tarballs). A run whose directory already holds its final metrics.json is
-skipped, so an interrupted grid resumes where it stopped; an unfinished directory is moved aside to
-NAME.interrupted-TIME and its run starts again. When the runs are done, the grid's figure is composed
-from their outputs (`eval_samples.npz`, `metrics.json`), and `--compose-only` redraws it.
+skipped, and an interrupted run continues from its checkpoint.pt (`--resume`), so running the same command
+again resumes the grid where it stopped; an unfinished directory without a checkpoint (or any, with
+--ray) is moved aside to NAME.interrupted-TIME and its run starts again. Ctrl-C or SIGTERM is passed on
+to the running runs, which stop at their next epoch boundary with a checkpoint. A lock file keeps a
+second runner off the same output directory. When the runs are done, the grid's figure is composed from
+their outputs (`eval_samples.npz`, `metrics.json`), and `--compose-only` redraws it.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import io
 import json
 import os
+import signal
 import subprocess
 import sys
 import tarfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -44,8 +50,11 @@ class Run:
     row: str = ""  # where the run sits in the composed figure
     col: str = ""
     group: str = ""  # compare: the method; coverage: the reward and l
+    resume: bool = False  # continue from run_dir/checkpoint.pt (with the args saved in it)
 
     def command(self, run_dir: str, threads: int, extra=()) -> list[str]:
+        if self.resume:
+            return [self.script, "--resume", os.path.join(run_dir, "checkpoint.pt"), "--epochs", str(self.epochs)]
         return [self.script, *self.args, *extra, "--epochs", str(self.epochs), "--threads", str(threads),
                 "--run-dir", run_dir]
 
@@ -152,33 +161,91 @@ def is_finished(run_dir: str, epochs: int) -> bool:
         return False
 
 
-def pending(runs, out: str):
-    """The runs still to do; unfinished directories are moved aside (never deleted, never overwritten)."""
+def checkpoint_epoch(run_dir: str):
+    """The epoch of the run's checkpoint.pt, or None (no checkpoint, or one that cannot be read)."""
+    try:
+        import torch
+
+        return int(torch.load(os.path.join(run_dir, "checkpoint.pt"), map_location="cpu", weights_only=True)["epoch"])
+    except Exception:
+        return None
+
+
+def pending(runs, out: str, resume: bool = True):
+    """The runs still to do. An interrupted run whose checkpoint is before its last epoch resumes from it;
+    other unfinished directories are moved aside (never deleted, never overwritten)."""
     todo = []
     for r in runs:
         d = os.path.join(out, r.name)
         if is_finished(d, r.epochs):
             continue
-        if os.path.exists(d):
+        epoch = checkpoint_epoch(d) if resume and os.path.isdir(d) else None
+        r.resume = epoch is not None and epoch < r.epochs
+        if os.path.exists(d) and not r.resume:
             os.replace(d, f"{d}.interrupted-{int(time.time())}")
         todo.append(r)
     return todo
 
 
+class Stop:
+    """Ctrl-C / SIGTERM: no new run starts, and the signal is passed on once to every running run, which
+    then stops at its next epoch boundary with a checkpoint. The runs sit in their own sessions, so a
+    terminal's Ctrl-C reaches them only this way (once, not twice: a second signal stops a run at once)."""
+
+    def __init__(self):
+        self.signum, self.procs, self.lock = None, set(), threading.Lock()
+
+    def install(self):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self.on_signal)
+
+    def on_signal(self, signum, frame):
+        if self.signum is not None:
+            return
+        self.signum = signum
+        os.write(2, f"\nablation.py: {signal.Signals(signum).name}: the running runs stop at their next epoch "
+                    "boundary with a checkpoint; the same command resumes them\n".encode())
+        with self.lock:
+            for p in self.procs:
+                p.send_signal(signum)
+
+
+STOP = Stop()
+
+
 def run_one_local(run: Run, out: str, threads: int, extra) -> tuple[str, int, float]:
     t0 = time.time()
+    if STOP.signum is not None:
+        return run.name, None, 0.0
     cmd = run.command(os.path.join(out, run.name), threads, extra)
-    with open(os.path.join(out, f"{run.name}.log"), "w") as log:
-        proc = subprocess.run([sys.executable, os.path.join(REPO, cmd[0]), *cmd[1:]], stdout=log, stderr=log,
-                              cwd=REPO)
+    with open(os.path.join(out, f"{run.name}.log"), "a" if run.resume else "w") as log:
+        with STOP.lock:
+            proc = subprocess.Popen([sys.executable, os.path.join(REPO, cmd[0]), *cmd[1:]], stdout=log, stderr=log,
+                                    cwd=REPO, start_new_session=True)
+            STOP.procs.add(proc)
+            if STOP.signum is not None:  # the signal came while this run was starting
+                proc.send_signal(STOP.signum)
+        proc.wait()
+        with STOP.lock:
+            STOP.procs.discard(proc)
     return run.name, proc.returncode, time.time() - t0
+
+
+def status(name: str, rc) -> str:
+    if rc == 0:
+        return "done"
+    if rc is None:
+        return "not started (stopping)"
+    if rc in (130, 143):
+        return f"stopped with a checkpoint (exit {rc}); the same command resumes it"
+    return f"FAILED (exit {rc}, see {name}.log)"
 
 
 def run_local(runs, out: str, workers: int, threads: int, extra=()):
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one subprocess
         for name, rc, secs in pool.map(lambda r: run_one_local(r, out, threads, extra), runs):
-            print(f"  {name}: {'done' if rc == 0 else f'FAILED (exit {rc}, see {name}.log)'} in {secs:.0f} s",
-                  flush=True)
+            print(f"  {name}: {status(name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"
+                  f"{' (resumed)' if next(r for r in runs if r.name == name).resume else ''}", flush=True)
 
 
 def _ray_task(cmd: list[str], name: str) -> tuple[int, bytes, str]:
@@ -410,6 +477,24 @@ def compose(grid: str, runs, out: str):
     return compose_coverage(runs, out, f"{prefix}_coverage.png")
 
 
+def lock(out: str):
+    """An exclusive lock on OUT/.ablation.lock for the life of this process (released if it dies), or None
+    with the pid of the runner that holds it."""
+    f = open(os.path.join(out, ".ablation.lock"), "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "?"
+        f.close()
+        return None, holder
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    return f, None
+
+
 # ----------------------------------------------------------------------------------------------------
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0],
@@ -439,16 +524,29 @@ def main(argv=None):
             print(" ".join(["python", *r.command(os.path.join(out, r.name), a.threads, a.extra.split())]))
         return runs
     os.makedirs(out, exist_ok=True)
+    held, holder = lock(out)
+    if held is None:
+        print(f"ablation.py: error: another ablation.py (pid {holder}) is running on {out}; wait for it to "
+              "finish or pick another --out", file=sys.stderr)
+        sys.exit(2)
     if not a.compose_only:
-        todo = pending(runs, out)
-        print(f"{a.grid}: {len(runs)} runs, {len(runs) - len(todo)} already finished, {len(todo)} to run "
+        todo = pending(runs, out, resume=not a.ray)
+        resumed = sum(r.resume for r in todo)
+        print(f"{a.grid}: {len(runs)} runs, {len(runs) - len(todo)} already finished, {len(todo)} to run"
+              f"{f' ({resumed} from their checkpoints)' if resumed else ''} "
               f"({'ray ' + a.ray if a.ray else f'{a.workers} local workers'}) -> {out}", flush=True)
+        if threading.current_thread() is threading.main_thread():
+            STOP.install()
         t0 = time.time()
         if todo and a.ray:
             run_ray(todo, os.path.abspath(out), a.ray, a.threads, a.extra.split())
         elif todo:
             run_local(todo, os.path.abspath(out), a.workers, a.threads, a.extra.split())
         print(f"{a.grid}: runs took {time.time() - t0:.0f} s", flush=True)
+        if STOP.signum is not None:
+            print(f"ablation.py: stopped by {signal.Signals(STOP.signum).name}; run the same command again to "
+                  "resume", file=sys.stderr)
+            sys.exit(128 + STOP.signum)
         failed = [r.name for r in runs if not is_finished(os.path.join(out, r.name), r.epochs)]
         if failed:
             print(f"ablation.py: {len(failed)} runs did not finish: {', '.join(failed)}", file=sys.stderr)

@@ -20,8 +20,9 @@ and ranges; the x-y traces of goals along 8 directions.
 
 Output: `linearizer.pt2`, a torch.export program (the deterministic policy tanh(mean) with its state
 normalization and the hidden dims inside) plus its metadata (env, l, hidden dims), which
-`pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` with every network and
-optimizer state (there is no --resume yet).
+`pointenv.load_linearizer` reads without importing this file; and `checkpoint.pt` with every network,
+optimizer state, the replay buffer and the random streams, so `--resume` continues a run bit for bit (the
+buffer makes it large: up to 1e6 transitions, about 280 MB on Ant).
 
 Small default for two cores (2 x 256, 800 epochs, 64 SAC steps of 256 per epoch from a replay buffer,
 targets moved every step, goals over the location dims only): python linearizer_sac.py --env Ant
@@ -134,6 +135,9 @@ class Args:
     (pointenv.record_video, about 1 minute)"""
     run_dir: Optional[str] = None
     """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint.pt (replay buffer included) with its saved args (only --epochs
+    may change); bit-exact with the uninterrupted run"""
 
 
 ENV_PRESETS = {  # appendix I.2-I.4 and [code]
@@ -150,15 +154,17 @@ SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffe
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
-def fail(msg: str):
+def fail(msg: str, status: int = 2):
     print(f"linearizer_sac.py: error: {msg}", file=sys.stderr)
-    sys.exit(2)
+    sys.exit(status)
 
 
 def resolve_args(args: Args) -> Args:
     """Validate, and fill the env and size presets into every field left at None."""
     if args.env not in ENV_PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
+    if pointenv.nonfinite_fields(args):
+        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
     preset = ENV_PRESETS[args.env]
     sizes = (dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048, target_update="epoch")
              if args.paper else SMALL)
@@ -434,14 +440,34 @@ def soft_update(tau: float, *pairs):
             pt.mul_(1 - tau).add_(tau * p)
 
 
+def metrics_epoch(run_dir: str):
+    """The epoch of the run's last metrics.json, or None."""
+    try:
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return json.load(f).get("epoch")
+    except (OSError, ValueError):
+        return None
+
+
 def main(args: Args):
+    ckpt, ckpt_in = None, args.resume
+    if ckpt_in:  # the saved args, with --epochs as the only change
+        try:
+            ckpt, epochs = pointenv.read_checkpoint(ckpt_in, "linearizer_sac"), args.epochs
+            args = Args(**ckpt["args"])
+        except (ValueError, TypeError) as e:
+            fail(str(e))
+        args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
-    run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    if os.path.exists(run_dir):
-        fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-    os.makedirs(run_dir)
-    with open(os.path.join(run_dir, "args.json"), "w") as f:
-        json.dump(vars(args), f, indent=1)
+    if ckpt is not None:
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
+    else:
+        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
+        if os.path.exists(run_dir):
+            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
+        os.makedirs(run_dir)
+        with open(os.path.join(run_dir, "args.json"), "w") as f:
+            json.dump(vars(args), f, indent=1)
 
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -455,7 +481,10 @@ def main(args: Args):
     dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
     low, high = envs[0].action_space.low, envs[0].action_space.high
 
-    mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
+    if ckpt is not None and "stats" in ckpt:  # the same statistics, without the random rollouts
+        mean, std = ckpt["stats"]["mean"], ckpt["stats"]["std"]
+    else:
+        mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
     inputs = Inputs(mean, std, loc)
     gd = goal_dims(args, dim)
     actor = Actor(inputs, dim, len(gd), act_dim, args.hidden, low, high)
@@ -468,96 +497,148 @@ def main(args: Args):
     pi_opt = torch.optim.Adam(actor.net.parameters(), lr=args.lr)
     a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
 
-    buffer = None
+    buffer, buf_n, buf_i = None, 0, 0
     if args.replay_buffer:
         buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
                   (("obs", dim), ("goal", len(gd)), ("a", act_dim), ("r", 1), ("next", dim), ("done", 1))}
-        buf_n, buf_i = 0, 0
     r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
+    models = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
+    optimizers = {"q": q_opt, "pi": pi_opt, "alpha": a_opt}
+    control = pointenv.RunControl("linearizer_sac.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    ckpt_path, start = os.path.join(run_dir, "checkpoint.pt"), 0
+    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
+        try:
+            for k, m in models.items():
+                m.load_state_dict(ckpt["model"][k])
+            for k, o in optimizers.items():
+                o.load_state_dict(ckpt["optimizer"][k])
+            with torch.no_grad():
+                log_alpha.copy_(ckpt["model"]["log_alpha"])
+            if buffer is not None:
+                buf_n, buf_i = ckpt["buffer_n"], ckpt["buffer_i"]
+                for k, v in buffer.items():
+                    v[:buf_n] = ckpt["buffer"][k]
+            r_mean, r_var = ckpt["reward_stats"]
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            rng.bit_generator.state = ckpt["rng"]["numpy"]
+            start = int(ckpt["epoch"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as e:
+            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
+                 f"{str(e).splitlines()[0][:200]}")
+        if start > args.epochs or (start == args.epochs and metrics_epoch(run_dir) == start):
+            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+        control.saved(ckpt_in, start)
+
+    def checkpoint(epoch):
+        control.check_weights(epoch, {**models, "log_alpha": log_alpha.detach()})  # never write non-finite weights
+        export_linearizer(actor, args, lin_path)
+        atomic_save({"algo": "linearizer_sac", "args": vars(args), "epoch": epoch,
+                     "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
+                     "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
+                     "buffer": None if buffer is None else {k: v[:buf_n].clone() for k, v in buffer.items()},
+                     "buffer_n": buf_n, "buffer_i": buf_i,
+                     "reward_stats": (r_mean, r_var), "stats": {"mean": mean, "std": std},
+                     "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}}, ckpt_path)
+        control.saved(ckpt_path, epoch)
+
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    if start == 0:
+        writer.add_text("hyperparameters",
+                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     lin_path = os.path.join(run_dir, "linearizer.pt2")
     steps = args.trajectories * horizon
     t0, result = time.time(), None
-    bar = tqdm(range(args.epochs), desc="linearizer", mininterval=1.0, disable=None)
-    for epoch in bar:
-        a_ = args.goal_prior_beta
-        goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
-        states, actions, alive = collect(envs, actor, goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
-        states_n = (states - mean) / std
-        if args.reward == "inner":
-            rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
-        else:
-            rewards = euclidean_reward(states_n[..., gd], goals, args.macro_step)
-        rewards = rewards + args.alive_bonus
-        done = torch.zeros_like(rewards)
-        done[:, -1] = 1.0  # [code] the time-limit step is terminal
-        done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(len(alive), 1)], 1))  # termination
-        keep = alive.reshape(-1) > 0
-        flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, len(gd))[keep],
-                actions.reshape(-1, act_dim)[keep], rewards.reshape(-1, 1)[keep], states[:, 1:].reshape(-1, dim)[keep],
-                done.reshape(-1, 1)[keep]]
-        if buffer is not None:
-            m = len(flat[0])
-            idx = (torch.arange(m) + buf_i) % args.buffer_size
-            for k, v in zip(buffer, flat):
-                buffer[k][idx] = v
-            buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
-        if args.reward_norm:  # [code] EMA of the batch reward mean/variance, updated before use
-            bm, bv = flat[3].mean().item(), flat[3].var().item()
-            r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
-            r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
-        if args.reward_norm and buffer is None:
-            flat[3] = (flat[3] - r_mean) / math.sqrt(r_var + 1e-8)
-        for _ in range(args.grad_steps):
-            if buffer is not None:
-                j = torch.randint(0, buf_n, (args.batch_size,))
-                batch = [buffer[k][j] for k in buffer]
-                if args.reward_norm:  # the buffer keeps raw rewards; scale them by the current statistics
-                    batch[3] = (batch[3] - r_mean) / math.sqrt(r_var + 1e-8)
+    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="linearizer", mininterval=1.0,
+               disable=None)
+    try:
+        for epoch in bar:
+            a_ = args.goal_prior_beta
+            goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
+            states, actions, alive = collect(envs, actor, goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
+            states_n = (states - mean) / std
+            if args.reward == "inner":
+                rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
             else:
-                batch = list(flat)
-            batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
-            alpha = log_alpha.exp().detach()
-            q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
-            q_opt.zero_grad()
-            q_loss.backward()
-            q_opt.step()
-            pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
-            pi_opt.zero_grad()
-            pi_loss.backward()
-            pi_opt.step()
-            a_loss = alpha_loss(log_alpha, logp, target_entropy)
-            a_opt.zero_grad()
-            a_loss.backward()
-            a_opt.step()
-            if args.target_update == "step":
+                rewards = euclidean_reward(states_n[..., gd], goals, args.macro_step)
+            rewards = rewards + args.alive_bonus
+            done = torch.zeros_like(rewards)
+            done[:, -1] = 1.0  # [code] the time-limit step is terminal
+            done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(len(alive), 1)], 1))  # termination
+            keep = alive.reshape(-1) > 0
+            flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, len(gd))[keep],
+                    actions.reshape(-1, act_dim)[keep], rewards.reshape(-1, 1)[keep], states[:, 1:].reshape(-1, dim)[keep],
+                    done.reshape(-1, 1)[keep]]
+            if buffer is not None:
+                m = len(flat[0])
+                idx = (torch.arange(m) + buf_i) % args.buffer_size
+                for k, v in zip(buffer, flat):
+                    buffer[k][idx] = v
+                buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
+            if args.reward_norm:  # [code] EMA of the batch reward mean/variance, updated before use
+                bm, bv = flat[3].mean().item(), flat[3].var().item()
+                r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
+                r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
+            if args.reward_norm and buffer is None:
+                flat[3] = (flat[3] - r_mean) / math.sqrt(r_var + 1e-8)
+            for _ in range(args.grad_steps):
+                if buffer is not None:
+                    j = torch.randint(0, buf_n, (args.batch_size,))
+                    batch = [buffer[k][j] for k in buffer]
+                    if args.reward_norm:  # the buffer keeps raw rewards; scale them by the current statistics
+                        batch[3] = (batch[3] - r_mean) / math.sqrt(r_var + 1e-8)
+                else:
+                    batch = list(flat)
+                batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
+                alpha = log_alpha.exp().detach()
+                q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
+                control.check(epoch + 1, {"losses/q": q_loss.item()})  # before any backward pass
+                q_opt.zero_grad()
+                q_loss.backward()
+                q_opt.step()
+                pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
+                control.check(epoch + 1, {"losses/policy": pi_loss.item()})
+                pi_opt.zero_grad()
+                pi_loss.backward()
+                pi_opt.step()
+                a_loss = alpha_loss(log_alpha, logp, target_entropy)
+                control.check(epoch + 1, {"losses/alpha_loss": a_loss.item()})
+                a_opt.zero_grad()
+                a_loss.backward()
+                a_opt.step()
+                if args.target_update == "step":
+                    soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+            if args.target_update == "epoch":  # [code] target networks once per epoch
                 soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-        if args.target_update == "epoch":  # [code] target networks once per epoch
-            soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-        done_epochs = epoch + 1
-        if done_epochs % 10 == 0 or done_epochs == args.epochs:
-            sps = done_epochs * steps / (time.time() - t0)
-            moved = (states[:, -1, list(loc)] - states[:, 0, list(loc)]).norm(dim=-1).mean().item()
-            for k, v in (("losses/q", q_loss.item()), ("losses/policy", pi_loss.item()),
-                         ("losses/alpha", log_alpha.exp().item()), ("losses/log_pi", logp.mean().item()),
-                         ("charts/reward", rewards.sum(1).mean().item()), ("charts/distance_moved", moved),
-                         ("charts/SPS", sps)):
-                writer.add_scalar(k, v, done_epochs)
-            bar.set_postfix(ret=f"{rewards.sum(1).mean().item():.2f}", moved=f"{moved:.2f}",
-                            alpha=f"{log_alpha.exp().item():.3f}", sps=f"{sps:.0f}", refresh=False)
-        last = done_epochs == args.epochs
-        if done_epochs % args.checkpoint_every == 0 or last:
-            export_linearizer(actor, args, lin_path)
-            atomic_save({"algo": "linearizer_sac", "args": vars(args), "epoch": done_epochs,
-                         "model": {"actor": actor.state_dict(), "q1": q1.state_dict(), "q2": q2.state_dict(),
-                                   "q1_t": q1_t.state_dict(), "q2_t": q2_t.state_dict(), "log_alpha": log_alpha.detach()},
-                         "optimizer": {"q": q_opt.state_dict(), "pi": pi_opt.state_dict(), "alpha": a_opt.state_dict()}},
-                        os.path.join(run_dir, "checkpoint.pt"))
-        if last or (args.eval_every and done_epochs % args.eval_every == 0):
-            result = evaluate(args, lin_path, run_dir, done_epochs)
-            writer.add_scalar("eval/coverage", result["coverage"], done_epochs)
-            writer.add_scalar("eval/coverage_random", result["coverage_random"], done_epochs)
+            done_epochs = epoch + 1
+            if done_epochs % 10 == 0 or done_epochs == args.epochs:
+                sps = (done_epochs - start) * steps / (time.time() - t0)
+                moved = (states[:, -1, list(loc)] - states[:, 0, list(loc)]).norm(dim=-1).mean().item()
+                for k, v in (("losses/q", q_loss.item()), ("losses/policy", pi_loss.item()),
+                             ("losses/alpha", log_alpha.exp().item()), ("losses/log_pi", logp.mean().item()),
+                             ("charts/reward", rewards.sum(1).mean().item()), ("charts/distance_moved", moved),
+                             ("charts/SPS", sps)):
+                    writer.add_scalar(k, v, done_epochs)
+                bar.set_postfix(ret=f"{rewards.sum(1).mean().item():.2f}", moved=f"{moved:.2f}",
+                                alpha=f"{log_alpha.exp().item():.3f}", sps=f"{sps:.0f}", refresh=False)
+            last = done_epochs == args.epochs
+            saved = done_epochs % args.checkpoint_every == 0 or last
+            if saved:
+                checkpoint(done_epochs)
+            if last or (args.eval_every and done_epochs % args.eval_every == 0):
+                result = evaluate(args, lin_path, run_dir, done_epochs)
+                writer.add_scalar("eval/coverage", result["coverage"], done_epochs)
+                writer.add_scalar("eval/coverage_random", result["coverage_random"], done_epochs)
+            if control.stop and not last:  # Ctrl-C or SIGTERM: stop at this epoch boundary, with its checkpoint
+                if not saved:
+                    checkpoint(done_epochs)
+                bar.close()
+                control.stopped(done_epochs)
+        if result is None:  # resumed from the last checkpoint of a run stopped during its final evaluation
+            result = evaluate(args, lin_path, run_dir, args.epochs)
+    except pointenv.WorkerDied as e:  # the evaluation's LinearizedBatch
+        bar.close()
+        control.exit(128 + control.signum if control.stop else 1, f"error: {e}")
+    control.close()
     writer.close()
     for e in envs:
         e.close()
