@@ -108,6 +108,27 @@ def test_valor_reward_is_the_decoder_log_likelihood_and_vpg_has_its_gradient():
     assert loss.item() == pytest.approx(expected.item(), abs=1e-4)
 
 
+def test_valor_logs_the_entropy_of_the_action_in_minus_one_one():
+    """charts/entropy is H(y) of y = 2x - 1 = H(x) + log 2 per dim: checked against a Monte-Carlo estimate
+    -E[log pi(y)] with the policy's own density of y (the earlier sign read 4 log 2 = 2.77 nats low here)."""
+    torch.manual_seed(0)
+    pi = valor.BetaPolicy(2, 2, 2, 8)
+    dec = valor.TrajectoryEncoder(2, 2, 8, init_std=0.1, mean_scale=1.0)
+    obs, z = torch.randn(1, 1, 2), torch.randn(1, 2)
+    batch = {"obs": obs, "x": torch.full((1, 1, 2), 0.5), "z": z, "alive": torch.ones(1, 1), "dec_in": obs}
+    _, info = valor.valor_losses(valor.Args(), pi, dec, batch)
+    with torch.no_grad():
+        _, log_p_y = pi.sample(obs[0].expand(200_000, -1), z.expand(200_000, -1))
+    assert info["charts/entropy"] == pytest.approx(-log_p_y.mean().item(), abs=0.01)
+
+
+def test_diayn_entropy_is_automatic_from_appendix_i4_values():
+    """Appendix I.4: automatic entropy adjustment, from 1e-1 for DIAYN and 1e-2 for DIAYN-L."""
+    point = diayn.resolve_args(diayn.Args())
+    ant = diayn.resolve_args(diayn.Args(env="Ant"))
+    assert point.autotune and point.alpha == 0.1 and ant.autotune and ant.alpha == 0.01
+
+
 def steps(opt_state):
     return {int(s["step"]) for s in opt_state["state"].values()}
 
@@ -124,11 +145,14 @@ def check_run_dir(r, algo):
 
 
 def test_diayn_cli_reaches_every_optimizer_step(tmp_path):
-    run("baselines/diayn.py", *TINY, *SAC_TINY, "--autotune", "--run-dir", "r", cwd=tmp_path)
+    run("baselines/diayn.py", *TINY, *SAC_TINY, "--run-dir", "r", cwd=tmp_path)
     ckpt = check_run_dir(tmp_path / "r", "diayn")
     for name in ("q", "pi", "disc", "alpha"):  # 2 epochs x 3 steps each
         assert steps(ckpt["optimizer"][name]) == {6}, name
-    assert float(ckpt["model"]["log_alpha"]) != pytest.approx(math.log(0.1))  # --autotune moved alpha
+    assert float(ckpt["model"]["log_alpha"]) != pytest.approx(math.log(0.1))  # automatic by default: it moved
+    run("baselines/diayn.py", *TINY, *SAC_TINY, "--no-autotune", "--run-dir", "fixed", cwd=tmp_path)
+    fixed = torch.load(tmp_path / "fixed" / "checkpoint.pt", weights_only=True)
+    assert float(fixed["model"]["log_alpha"]) == pytest.approx(math.log(0.1), abs=1e-7)  # fixed: untouched
 
 
 def test_dads_cli_reaches_every_optimizer_step(tmp_path):
@@ -165,11 +189,18 @@ def test_runs_when_copied_alone(tmp_path, script):
     (["--xyo"], "--xyo hides x-y"),
     (["--run-dir", "exists"], "exists"),
     (["--lr", "-1"], "--lr"),
+    (["--lr", "nan"], "--lr must be finite"),
+    (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
+    (["--resume", "exists/corrupt.pt"], "cannot read checkpoint exists/corrupt.pt"),
+    (["--resume", "exists/ibol.pt"], "is a checkpoint of 'ibol', not of"),
 ])
 def test_bad_input_is_a_one_line_error(tmp_path, script, args, message):
     (tmp_path / "exists").mkdir()
+    (tmp_path / "exists" / "corrupt.pt").write_bytes(b"\x80\x02 definitely not a checkpoint")
+    torch.save({"algo": "ibol", "args": {}, "model": {}}, tmp_path / "exists" / "ibol.pt")
     proc = run(f"baselines/{script}.py", *TINY, *args, cwd=tmp_path, check=False)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exists"]  # no run directory was created
 
 

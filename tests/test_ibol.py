@@ -201,7 +201,9 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
     (["--run-dir", "exists"], "exists"),
     (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
     (["--resume", "corrupt.pt"], "cannot read checkpoint corrupt.pt"),
-    (["--resume", "foreign.pt"], "not an ibol.py checkpoint"),
+    (["--resume", "foreign.pt"], "not a checkpoint of this repo's scripts"),
+    (["--lr", "inf"], "--lr must be finite"),
+    (["--beta", "nan"], "--beta must be finite"),
 ])
 def test_bad_input_is_a_one_line_error(tmp_path, args, message):
     (tmp_path / "exists").mkdir()

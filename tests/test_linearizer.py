@@ -132,11 +132,17 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
     (["--env", "Ant", "--macro-step", "7"], "must divide Ant's horizon 200"),
     (["--run-dir", "exists"], "exists"),
     (["--reward", "euclidean", "--goal-dims", "all"], "excludes the velocity dims"),
+    (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
+    (["--resume", "exists/corrupt.pt"], "cannot read checkpoint exists/corrupt.pt"),
+    (["--resume", "exists/ibol.pt"], "is a checkpoint of 'ibol', not of 'linearizer_sac'"),
 ])
 def test_bad_input(tmp_path, args, message):
     (tmp_path / "exists").mkdir()
+    (tmp_path / "exists" / "corrupt.pt").write_bytes(b"\x80\x02 definitely not a checkpoint")
+    torch.save({"algo": "ibol", "args": {}, "model": {}}, tmp_path / "exists" / "ibol.pt")
     proc = run("linearizer_sac.py", *TINY_LIN, *args, cwd=tmp_path, check=False)
-    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
 
 
 def test_runs_when_copied_alone(tmp_path):

@@ -1,0 +1,187 @@
+"""Long runs fail loudly and resume: signals, non-finite losses and flags, dead workers, --resume for every
+training script, and the grid runner's resume and lock. Every check runs the real CLI in a subprocess, as a
+user would, with real signals and a really killed worker."""
+
+import filecmp
+import math
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from conftest import REPO, run
+
+# tiny budgets, long enough in epochs to be interrupted mid-way (startup is most of their time)
+TINY = {
+    "ibol.py": ["--epochs", "300", "--num-trajectories", "4", "--num-u-samples", "8", "--num-z-samples", "2",
+                "--threads", "1", "--eval-trajectories", "16", "--checkpoint-every", "5"],
+    "baselines/diayn.py": ["--epochs", "60", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
+                           "--grad-steps", "3", "--batch-size", "32", "--checkpoint-every", "5"],
+    "baselines/dads.py": ["--epochs", "60", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
+                          "--grad-steps", "3", "--batch-size", "32", "--dynamics-steps", "2",
+                          "--num-prior-samples", "7", "--checkpoint-every", "5"],
+    "baselines/valor.py": ["--epochs", "200", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
+                           "--checkpoint-every", "5"],
+    "linearizer_sac.py": ["--env", "Ant", "--epochs", "12", "--trajectories", "2", "--hidden", "32",
+                          "--eval-trajectories", "6", "--norm-trajectories", "2", "--batch-size", "64",
+                          "--grad-steps", "4", "--checkpoint-every", "3"],
+}
+
+
+def start(script, *args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return subprocess.Popen([sys.executable, str(REPO / script), *map(str, args)], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(path, proc, timeout=300):
+    t0 = time.time()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() - t0 < timeout
+        time.sleep(0.02)
+
+
+def last_line(text):
+    return [line for line in text.strip().splitlines() if "WARNING" not in line and line.strip()][-1]
+
+
+def weights(path):
+    return torch.load(path, map_location="cpu", weights_only=True)["model"]
+
+
+@pytest.mark.parametrize("script, sig", [("ibol.py", signal.SIGINT), ("baselines/diayn.py", signal.SIGTERM),
+                                         ("baselines/dads.py", signal.SIGINT), ("baselines/valor.py", signal.SIGTERM),
+                                         ("linearizer_sac.py", signal.SIGINT)])
+def test_a_signal_stops_at_an_epoch_boundary_and_the_printed_resume_is_bit_exact(tmp_path, script, sig):
+    proc = start(script, *TINY[script], "--run-dir", "x", cwd=tmp_path)
+    wait_for(tmp_path / "x" / "checkpoint.pt", proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 128 + sig and "Traceback" not in err
+    line = last_line(err)
+    assert f"stopped by {sig.name} after epoch" in line, err
+    stopped_at = int(line.split("after epoch ")[1].split(";")[0])
+    total = int(TINY[script][TINY[script].index("--epochs") + 1])
+    assert 0 < stopped_at < total and torch.load(tmp_path / "x" / "checkpoint.pt", weights_only=True)["epoch"] == stopped_at
+    assert not (tmp_path / "x" / "metrics.json").exists()  # stopped before the final evaluation
+    cmd = shlex.split(line.split("resume with: ")[1])  # the exact command the line gives
+    assert cmd[0] == "python"
+    resumed = subprocess.run([sys.executable, *cmd[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    run(script, *TINY[script], "--run-dir", "y", cwd=tmp_path)  # the same run, uninterrupted
+    assert filecmp.cmp(tmp_path / "x" / "metrics.json", tmp_path / "y" / "metrics.json", shallow=False)
+    a, b = weights(tmp_path / "x" / "checkpoint.pt"), weights(tmp_path / "y" / "checkpoint.pt")
+    for net in a:
+        items = a[net].items() if isinstance(a[net], dict) else [("", a[net])]
+        for k, v in items:
+            assert torch.equal(v, b[net][k] if k else b[net]), (net, k)
+
+
+def test_a_second_signal_stops_at_once_and_keeps_the_last_checkpoint(tmp_path):
+    proc = start("ibol.py", *TINY["ibol.py"], "--epochs", "100000", "--num-trajectories", "4000",
+                 "--checkpoint-every", "1", "--run-dir", "x",
+                 cwd=tmp_path)  # epochs of about a second
+    wait_for(tmp_path / "x" / "checkpoint.pt", proc)
+    proc.send_signal(signal.SIGINT)
+    assert "stopping after this epoch" in proc.stderr.readline() + proc.stderr.readline()  # the first was heard
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert "second SIGINT: stopping now" in err and "resume with: python" in err
+    assert torch.load(tmp_path / "x" / "checkpoint.pt", weights_only=True)["epoch"] >= 1  # the last periodic one
+
+
+@pytest.mark.parametrize("script", list(TINY))
+def test_a_non_finite_loss_stops_the_run_and_leaves_the_last_finite_checkpoint_untouched(tmp_path, script):
+    """A run that diverges (here: its checkpoint's learning rate set to 1e4, then resumed) stops at the first
+    non-finite loss with one line naming the epoch and the term, exit 1, and never writes its checkpoint."""
+    args = [a for a in TINY[script]]
+    args[args.index("--epochs") + 1] = "2"
+    run(script, *args, "--run-dir", "r", cwd=tmp_path)
+    path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    opts = [ckpt["optimizer"]] if "param_groups" in ckpt["optimizer"] else ckpt["optimizer"].values()
+    for opt in opts:
+        for group in opt["param_groups"]:
+            group["lr"] = 1e4
+    ckpt["args"]["checkpoint_every"] = 1  # a checkpoint would be written after every epoch
+    torch.save(ckpt, path)
+    before = path.read_bytes()
+    proc = run(script, "--resume", "r/checkpoint.pt", "--epochs", "40", cwd=tmp_path, check=False)
+    err = "\n".join(line for line in proc.stderr.splitlines() if "WARNING" not in line and line.strip())
+    assert proc.returncode == 1 and len(err.splitlines()) == 1 and "Traceback" not in err, proc.stderr
+    assert "error: non-finite loss at epoch" in err and "losses/" in err
+    assert int(err.split("at epoch ")[1].split()[0]) > 2
+    assert path.read_bytes() == before  # the last checkpoint with finite weights is untouched
+
+
+def test_non_finite_weights_are_never_checkpointed(capsys):
+    import pointenv
+
+    control = pointenv.RunControl("test")
+    net = torch.nn.Linear(2, 2)
+    control.check_weights(1, {"net": net})  # finite: nothing happens
+    with torch.no_grad():
+        net.weight[0, 0] = math.inf
+    with pytest.raises(SystemExit) as e:
+        control.check_weights(7, {"net": net})
+    assert e.value.code == 1 and "non-finite weights in net after epoch 7; not written" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("script, flag, value", [("ibol.py", "--lr", "inf"), ("ibol.py", "--alpha-s", "-inf"),
+                                                 ("baselines/diayn.py", "--alpha", "nan"),
+                                                 ("baselines/dads.py", "--tau", "inf"),
+                                                 ("baselines/valor.py", "--alpha", "nan"),
+                                                 ("linearizer_sac.py", "--lr", "nan")])
+def test_non_finite_flags_are_refused(tmp_path, script, flag, value):
+    proc = run(script, flag, value, "--run-dir", "r", cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and proc.stderr.strip().endswith(f"{flag} must be finite"), proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_a_killed_worker_is_one_line_within_seconds(tiny_linearizer, tmp_path):
+    proc = start("ibol.py", *TINY["ibol.py"], "--env", "Ant", "--linearizer", tiny_linearizer / "linearizer.pt2",
+                 "--checkpoint-every", "1", "--run-dir", "w", cwd=tmp_path)
+    wait_for(tmp_path / "w" / "checkpoint.pt", proc)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    workers = [int(c) for c in children if "spawn_main" in open(f"/proc/{c}/cmdline").read()]
+    assert len(workers) == 2
+    os.kill(workers[1], signal.SIGKILL)
+    t0 = time.time()
+    _, err = proc.communicate(timeout=60)
+    assert time.time() - t0 < 10 and proc.returncode == 1
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert f"Ant worker 2 of 2 (pid {workers[1]}) died (exit code -9, killed by signal 9)" in lines[0]
+    assert "resume with: python" in lines[0]
+
+
+def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folder(tmp_path):
+    grid = ["init", "--seeds", "1", "--epochs", "300", "--workers", "1", "--out", "g",
+            "--extra", "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 "
+                       "--checkpoint-every 5"]
+    first = start("ablation.py", *grid, cwd=tmp_path)
+    name = "ibol_torch_shared_s1"  # the grid's first run
+    wait_for(tmp_path / "g" / name / "checkpoint.pt", first)
+    second = run("ablation.py", *grid, cwd=tmp_path, check=False)  # a second runner on the same folder
+    assert second.returncode == 2 and "another ablation.py (pid" in second.stderr
+    assert len(second.stderr.strip().splitlines()) == 1
+    first.send_signal(signal.SIGINT)
+    out, err = first.communicate(timeout=120)
+    assert first.returncode == 130 and "Traceback" not in err, err
+    assert f"{name}: stopped with a checkpoint (exit 130)" in out
+    stopped_at = torch.load(tmp_path / "g" / name / "checkpoint.pt", weights_only=True)["epoch"]
+    assert 0 < stopped_at < 300
+    again = run("ablation.py", *grid, cwd=tmp_path)  # the same command resumes the grid
+    assert "(1 from their checkpoints)" in again.stdout and f"{name}: done" in again.stdout
+    assert "(resumed)" in again.stdout.split(f"{name}: done")[1].splitlines()[0]
+    assert not list((tmp_path / "g").glob("*.interrupted-*"))  # resumed, not moved aside and restarted
+    cmd = run("ablation.py", *grid, "--dry-run", cwd=tmp_path).stdout.splitlines()[0].split()
+    run("ibol.py", *cmd[2:-2], "--run-dir", "direct", cwd=tmp_path)  # the same run, uninterrupted
+    assert filecmp.cmp(tmp_path / "g" / name / "metrics.json", tmp_path / "direct" / "metrics.json", shallow=False)
