@@ -92,7 +92,7 @@ def baselines_grid(seeds, epochs=None):
         for algo in ("diayn", "dads", "valor"):
             n = epochs or BASELINE_EPOCHS[algo]
             for alpha in (10.0, 0.1, 0.001):
-                fixed = ["--no-autotune"] if algo == "dads" else []  # DADS tunes alpha by default
+                fixed = ["--no-autotune"] if algo != "valor" else []  # DIAYN and DADS tune alpha by default
                 runs.append(Run(f"{algo}_alpha{fmt(alpha)}_s{seed}", f"baselines/{algo}.py",
                                 ["--env", "PointEnv", "--alpha", str(alpha), *fixed, "--seed", str(seed)],
                                 n, row=algo.upper(), col=f"alpha = {fmt(alpha)}"))

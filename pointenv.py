@@ -14,6 +14,11 @@ Hopper and Humanoid with the observations of the authors' code, and `load_linear
 checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
 its metadata) without importing linearizer_sac.py.
 
+Run control (shared so that every training script stops alike): `RunControl` turns Ctrl-C and SIGTERM
+into a stop at the next epoch boundary with a checkpoint, stops a run at its first non-finite loss and
+never lets non-finite weights into a checkpoint; `read_checkpoint` and `nonfinite_fields` serve --resume
+and the flag checks; a `LinearizedBatch` worker that dies raises `WorkerDied` with one line.
+
 The module is kept small because it is copied along with any single script.
 """
 
