@@ -342,8 +342,6 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
     Every reply is ("ok", payload) or ("error", one line); Ctrl-C is left to the main process (a terminal
     sends it to the whole process group), and a closed pipe (the main process gone) ends the worker quietly.
     """
-    import signal
-
     import torch
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)

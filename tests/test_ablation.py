@@ -29,7 +29,7 @@ def test_baselines_grid_is_figure_9():
     assert len(runs) == 11  # DIAYN and DADS x 4, VALOR x 3 (no automatic entropy for VPG)
     assert runs["dads_alpha10_s2"].args == ["--env", "PointEnv", "--alpha", "10.0", "--no-autotune", "--seed", "2"]
     assert runs["diayn_alpha0.1_s2"].args == ["--env", "PointEnv", "--alpha", "0.1", "--no-autotune", "--seed", "2"]
-    assert runs["diayn_alpha0.001_s2"].args == ["--env", "PointEnv", "--alpha", "0.001", "--seed", "2"]
+    assert runs["valor_alpha0.001_s2"].args == ["--env", "PointEnv", "--alpha", "0.001", "--seed", "2"]
     assert "--autotune" in runs["diayn_alpha-auto_s2"].args and "valor_alpha-auto_s2" not in runs
     assert runs["valor_alpha0.1_s2"].epochs == 2000 and runs["dads_alpha0.1_s2"].epochs == 500
 

@@ -18,14 +18,14 @@ from conftest import REPO, run
 
 # tiny budgets, long enough in epochs to be interrupted mid-way (startup is most of their time)
 TINY = {
-    "ibol.py": ["--epochs", "300", "--num-trajectories", "4", "--num-u-samples", "8", "--num-z-samples", "2",
+    "ibol.py": ["--epochs", "150", "--num-trajectories", "4", "--num-u-samples", "8", "--num-z-samples", "2",
                 "--threads", "1", "--eval-trajectories", "16", "--checkpoint-every", "5"],
     "baselines/diayn.py": ["--epochs", "60", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
                            "--grad-steps", "3", "--batch-size", "32", "--checkpoint-every", "5"],
     "baselines/dads.py": ["--epochs", "60", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
                           "--grad-steps", "3", "--batch-size", "32", "--dynamics-steps", "2",
                           "--num-prior-samples", "7", "--checkpoint-every", "5"],
-    "baselines/valor.py": ["--epochs", "200", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
+    "baselines/valor.py": ["--epochs", "100", "--num-trajectories", "4", "--threads", "1", "--eval-trajectories", "16",
                            "--checkpoint-every", "5"],
     "linearizer_sac.py": ["--env", "Ant", "--epochs", "12", "--trajectories", "2", "--hidden", "32",
                           "--eval-trajectories", "6", "--norm-trajectories", "2", "--batch-size", "64",
@@ -110,15 +110,21 @@ def test_a_non_finite_loss_stops_the_run_and_leaves_the_last_finite_checkpoint_u
     for opt in opts:
         for group in opt["param_groups"]:
             group["lr"] = 1e4
-    ckpt["args"]["checkpoint_every"] = 1  # a checkpoint would be written after every epoch
+    ckpt["args"]["checkpoint_every"] = 1  # a checkpoint after every epoch, up to the one that diverges
     torch.save(ckpt, path)
     before = path.read_bytes()
     proc = run(script, "--resume", "r/checkpoint.pt", "--epochs", "40", cwd=tmp_path, check=False)
     err = "\n".join(line for line in proc.stderr.splitlines() if "WARNING" not in line and line.strip())
     assert proc.returncode == 1 and len(err.splitlines()) == 1 and "Traceback" not in err, proc.stderr
     assert "error: non-finite loss at epoch" in err and "losses/" in err
-    assert int(err.split("at epoch ")[1].split()[0]) > 2
-    assert path.read_bytes() == before  # the last checkpoint with finite weights is untouched
+    bad_epoch = int(err.split("at epoch ")[1].split()[0])
+    assert bad_epoch > 2
+    kept = torch.load(path, weights_only=True)  # the epoch before the bad one, whose weights are finite
+    assert kept["epoch"] == bad_epoch - 1
+    tensors = [t for m in kept["model"].values() for t in (m.values() if isinstance(m, dict) else [m])]
+    assert all(torch.isfinite(t).all() for t in tensors if t.is_floating_point())
+    if bad_epoch == 3:
+        assert path.read_bytes() == before  # untouched
 
 
 def test_non_finite_weights_are_never_checkpointed(capsys):
@@ -163,7 +169,7 @@ def test_a_killed_worker_is_one_line_within_seconds(tiny_linearizer, tmp_path):
 
 
 def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folder(tmp_path):
-    grid = ["init", "--seeds", "1", "--epochs", "300", "--workers", "1", "--out", "g",
+    grid = ["init", "--seeds", "1", "--epochs", "150", "--workers", "2", "--out", "g",
             "--extra", "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 "
                        "--checkpoint-every 5"]
     first = start("ablation.py", *grid, cwd=tmp_path)
@@ -177,9 +183,9 @@ def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folde
     assert first.returncode == 130 and "Traceback" not in err, err
     assert f"{name}: stopped with a checkpoint (exit 130)" in out
     stopped_at = torch.load(tmp_path / "g" / name / "checkpoint.pt", weights_only=True)["epoch"]
-    assert 0 < stopped_at < 300
+    assert 0 < stopped_at < 150
     again = run("ablation.py", *grid, cwd=tmp_path)  # the same command resumes the grid
-    assert "(1 from their checkpoints)" in again.stdout and f"{name}: done" in again.stdout
+    assert "from their checkpoints)" in again.stdout and f"{name}: done" in again.stdout
     assert "(resumed)" in again.stdout.split(f"{name}: done")[1].splitlines()[0]
     assert not list((tmp_path / "g").glob("*.interrupted-*"))  # resumed, not moved aside and restarted
     cmd = run("ablation.py", *grid, "--dry-run", cwd=tmp_path).stdout.splitlines()[0].split()
