@@ -40,7 +40,7 @@ random rollouts (appendix I.4; --obs-norm none turns it off).
 On MuJoCo, IBOL acts on a linearizer trained by linearizer_sac.py (appendix H): the action g in [-1, 1]^D
 is a goal held for l = 10 steps of it, states are normalized by an EMA (appendix I.4), and the paper's
 sizes (width 512, 64 trajectories, lr 1e-4, 1e4 epochs) come with --paper:
-    python ibol.py --env Ant --linearizer runs/Ant__linearizer__1__.../linearizer.pt2 [--paper]
+    python ibol.py --env Ant --linearizer checkpoints/ant_linearizer.pt2 [--paper]
 The small MuJoCo default trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (see PRESETS);
 --capture-video adds skills.gif, 8 skills rendered headless (MUJOCO_GL=egl).
 Not here: downstream tasks (appendix I.5).

@@ -21,7 +21,7 @@ Small default on PointEnv (appendix J's width 32 and lr 3e-4, 500 epochs instead
 measured 6.4 minutes, nearly alone; low-bias I 0.97 against 0.43 untrained):
     python baselines/dads.py --env PointEnv
 On a linearizer (DADS-L, appendix I.4: width 512, lr 1e-4 with --paper):
-    python baselines/dads.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
+    python baselines/dads.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
 --xyo hides the location dims from the policy and the Q functions, and the skill dynamics reads and
 predicts only them (the x-y prior of Sharma et al. 2020, appendix I.2 and figure 7).
 

@@ -20,7 +20,7 @@ Small default on PointEnv (appendix J's width 32 and lr 3e-4, 500 epochs instead
 measured 3 min 56 s beside one other run; low-bias I 2.13 against 0.44 untrained):
     python baselines/diayn.py --env PointEnv
 On a linearizer (DIAYN-L: alpha automatic from 1e-2, appendix I.4; width 512 and lr 1e-4 with --paper):
-    python baselines/diayn.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
+    python baselines/diayn.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
 --xyo hides the location dims from the policy and the Q functions and gives them alone to the
 discriminator (the x-y prior of DADS, appendix I.2 and figure 7).
 

@@ -20,7 +20,7 @@ Small default on PointEnv (appendix J's width 32 and lr 3e-4, 2000 epochs instea
 measured 2.5 minutes beside one other run; low-bias I 1.66 against 0.46 untrained):
     python baselines/valor.py --env PointEnv
 On a linearizer (VALOR-L, appendix I.4: width 512, lr 1e-4 with --paper):
-    python baselines/valor.py --env Ant --linearizer runs/Ant__linearizer__.../linearizer.pt2
+    python baselines/valor.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
 --xyo hides the location dims from the policy and gives them alone to the decoder (appendix I.2, figure 7).
 
 The run directory is that of ibol.py (args.json, TensorBoard, checkpoint.pt, eval_samples.npz,

@@ -1,0 +1,45 @@
+"""The shipped linearizers (checkpoints/): small, loadable through pointenv.py alone, and they move the agent
+the way their goal says."""
+
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from conftest import REPO
+
+SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2"}
+
+# Run in a folder holding only pointenv.py and the checkpoint: linearizer_sac.py cannot be imported there.
+PROBE = """
+import sys, numpy as np, pointenv
+
+if __name__ == "__main__":  # the workers are spawned: they import this file
+    policy, meta = pointenv.load_linearizer(sys.argv[2], sys.argv[1])
+    assert "linearizer_sac" not in sys.modules
+    batch = pointenv.LinearizedBatch(sys.argv[1], sys.argv[2], seed=0, workers=1)
+    start = batch.reset(4)[:, 0].copy()
+    goals = np.zeros((4, batch.action_space.shape[0]), np.float32)
+    goals[:, 0] = [1, 1, -1, -1]  # +x twice, -x twice, held for 5 macro steps (50 env steps)
+    for _ in range(5):
+        obs = batch.step(goals)
+    batch.close()
+    print(meta["env"], meta["macro_step"], ",".join(map(str, meta["goal_dims"])), *(obs[:, 0] - start).round(3))
+"""
+
+
+@pytest.mark.parametrize("env", list(SHIPPED))
+def test_shipped_linearizer_loads_without_its_script_and_moves_along_its_goal(tmp_path, env):
+    path = REPO / "checkpoints" / SHIPPED[env]
+    assert path.stat().st_size < 2_000_000
+    shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
+    shutil.copy(path, tmp_path / SHIPPED[env])
+    (tmp_path / "probe.py").write_text(PROBE)
+    proc = subprocess.run([sys.executable, "probe.py", env, SHIPPED[env]], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    name, macro_step, goal_dims, *dx = proc.stdout.split()
+    assert name == env and macro_step == "10"
+    dx = [float(v) for v in dx]
+    assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 steps
