@@ -507,12 +507,13 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
 def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rng: np.random.Generator,
                    chunk: int) -> np.ndarray:
     """Roll out pi_z(g | s, z) for each row of z (M, d) -> the location path (M, 1 + T * l, loc) of every
-    inner step (l = 1 on PointEnv), `chunk` skills at a time."""
-    paths = []
+    inner step (l = 1 on PointEnv) and the external return (M,) (appendix G: the env's reward summed over
+    every inner step), `chunk` skills at a time."""
+    paths, returns = [], []
     for i in range(0, len(z), chunk):
         zc = z[i:i + chunk]
         s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
-        path = [s[:, None, list(env.loc_dims)].numpy()]
+        path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
             a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
             if sample:
@@ -521,8 +522,10 @@ def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rn
                 x = (a - 1) / (a + b - 2)  # the mode of Beta(a, b), a, b > 1
             s = torch.from_numpy(env.step(to_action(x, low, high)))
             path.append(env.trace)  # (chunk, l, loc)
+            ret += env.reward
         paths.append(np.concatenate(path, 1))
-    return np.concatenate(paths)
+        returns.append(ret)
+    return np.concatenate(paths), np.concatenate(returns)
 
 
 def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, **progress) -> dict:

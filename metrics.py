@@ -169,7 +169,9 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
     """Evaluate a skill policy the same way for every method: appendix I.6's metrics on n skills z from
     the prior, the low-bias figure on EVAL_N_LOW_BIAS more, and the traces figure of the fixed skills.
 
-    rollout(z (M, d), rng, chunk) -> location paths (M, 1 + T * l, loc) of every inner step; draw_z(n) ->
+    rollout(z (M, d), rng, chunk) -> location paths (M, 1 + T * l, loc) of every inner step, or (paths,
+    external returns (M,)): the returns of the n prior skills go into eval_samples.npz (external_return)
+    and their mean, std and 5-95 % range into metrics.json (appendix G); draw_z(n) ->
     (n, d) prior samples (the caller seeds it); loc_range: the env's fixed location range, or None (MuJoCo:
     no range is known, the low-bias figure then uses the same n samples over their min-max range). Writes
     eval_samples.npz, metrics.json and traces.png to run_dir; `info` goes into metrics.json. Each call also
@@ -186,17 +188,24 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
         z = draw_z(m)
         if m:
             out["z" + key] = z
-            out["s" + key] = rollout(z, rng, chunk)[:, -1]
+            paths, returns = _paths_and_returns(rollout(z, rng, chunk))
+            out["s" + key] = paths[:, -1]
+            if key == "" and returns is not None:  # appendix G: the external return of each prior skill
+                out["external_return"] = returns
     if not fixed:
         out["z_low"], out["s_low"] = out["z"], out["s"]
     out["s_low_range"] = np.array(loc_range if fixed else minmax_range(out["s"]), dtype=np.float64)
     z_fixed = fixed_eval_skills()
-    traces = rollout(z_fixed, rng, chunk)
+    traces = _paths_and_returns(rollout(z_fixed, rng, chunk))[0]
     np.savez(os.path.join(run_dir, "eval_samples.npz"), **out, z_fixed=z_fixed, traces=traces)
 
     result = evaluate_run(out, seed=seed)
     result.update(info, low_bias_ranges="fixed" if fixed else "min-max of S_T",
                   coverage=coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
+    if "external_return" in out:
+        r = out["external_return"]
+        result["external_return"] = {"mean": float(r.mean()), "std": float(r.std()), "p5": float(np.percentile(r, 5)),
+                                     "p95": float(np.percentile(r, 95)), "n": len(r), "reward": EXTERNAL_REWARD}
     with open(os.path.join(run_dir, "metrics.json"), "w") as f:
         json.dump(result, f, indent=1)
     p, lb = result["paper"], result["low_bias"]
@@ -208,6 +217,15 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
         f.write(json.dumps(point) + "\n")
     plot_traces(traces, z_fixed, out["s"], out["z"], loc_range, result, os.path.join(run_dir, "traces.png"), title)
     return result
+
+
+EXTERNAL_REWARD = ("the env's own reward summed over every inner step of the episode: gymnasium's v5 reward "
+                   "with pointenv.MUJOCO's settings (PointEnv: always 0)")
+
+
+def _paths_and_returns(rolled):
+    """A rollout gives the paths, or (paths, external returns)."""
+    return rolled if isinstance(rolled, tuple) else (rolled, None)
 
 
 def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):

@@ -134,6 +134,7 @@ class PointBatch:
         """Apply actions (n, 2) -> next states (n, 2)."""
         self.state = point_step(self.state, action, self.bound)
         self.trace, self.done = self.state[:, None].copy(), np.zeros(len(self.state), bool)
+        self.reward = np.zeros(len(self.state))  # PointEnv's reward is always 0
         return self.state.copy()
 
     def close(self):
@@ -360,9 +361,10 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
                 obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
                 done = np.zeros(len(data), bool)
                 conn.send(("ok", obs))
-            elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done
-                goals = torch.as_tensor(data, dtype=torch.float32)
+            elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done,
+                goals = torch.as_tensor(data, dtype=torch.float32)  # and the env's reward summed over the steps
                 trace = np.repeat(obs[:, None, loc], macro_step, 1)
+                reward = np.zeros(len(obs))
                 for k in range(macro_step):
                     live = np.flatnonzero(~done)
                     if len(live) == 0:
@@ -373,10 +375,11 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
                         with torch.no_grad():
                             actions = policy(torch.as_tensor(obs[live]), goals[live]).numpy()
                     for i, a in zip(live, actions):
-                        o, _, term, trunc, _ = envs[i].step(a)
+                        o, r, term, trunc, _ = envs[i].step(a)
                         obs[i], done[i] = o, term or trunc
+                        reward[i] += r
                     trace[:, k:] = obs[:, None, loc]
-                conn.send(("ok", (obs.copy(), trace, done.copy())))
+                conn.send(("ok", (obs.copy(), trace, done.copy(), reward)))
             elif cmd == "close":
                 conn.close()
                 return
@@ -398,8 +401,9 @@ class LinearizedBatch:
     of the frozen deterministic linearizer (checkpoint=None: uniform random inner actions, the coverage
     baseline); an env that terminates holds its last observation. After `step`, `trace`
     (n, macro_step, len(loc_dims)) holds the location at every inner step and `done` (n,) which envs have
-    ended. Each worker steps a whole batch per message: one process per env pays a pipe round trip per
-    step, which is slower on two cores.
+    ended, and `reward` (n,) the env's own reward (gymnasium's v5 reward with the settings of MUJOCO)
+    summed over the inner steps of the macro step: the external return of appendix G. Each worker steps a
+    whole batch per message: one process per env pays a pipe round trip per step, slower on two cores.
     """
 
     def __init__(self, name: str, checkpoint: str | None, seed: int, workers: int = 2,
@@ -471,8 +475,8 @@ class LinearizedBatch:
     def step(self, goals: np.ndarray) -> np.ndarray:
         for i, idx in enumerate(self._split):
             self._send(i, ("step", np.asarray(goals, np.float32)[idx]))
-        obs, trace, done = zip(*[self._recv(i) for i in range(len(self._conns))])
-        self.trace, self.done = np.concatenate(trace), np.concatenate(done)
+        obs, trace, done, reward = zip(*[self._recv(i) for i in range(len(self._conns))])
+        self.trace, self.done, self.reward = np.concatenate(trace), np.concatenate(done), np.concatenate(reward)
         return np.concatenate(obs)
 
     def close(self, force: bool = False):

@@ -340,19 +340,22 @@ def collect(args, env, pi, norm, low, high):
 
 @torch.no_grad()
 def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
-    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step."""
-    paths = []
+    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step
+    and the external return (M,) (appendix G: the env's reward summed over every inner step)."""
+    paths, returns = [], []
     for i in range(0, len(z), chunk):
         zc = z[i:i + chunk]
         s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
-        path = [s[:, None, list(env.loc_dims)].numpy()]
+        path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
             obs = views(args, env, norm, s)[0]
             x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
             s = torch.from_numpy(env.step(to_action(x, low, high)))
             path.append(env.trace)
+            ret += env.reward
         paths.append(np.concatenate(path, 1))
-    return np.concatenate(paths)
+        returns.append(ret)
+    return np.concatenate(paths), np.concatenate(returns)
 
 
 def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progress) -> dict:

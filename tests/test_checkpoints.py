@@ -43,3 +43,33 @@ def test_shipped_linearizer_loads_without_its_script_and_moves_along_its_goal(tm
     assert name == env and macro_step == "10"
     dx = [float(v) for v in dx]
     assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 steps
+
+
+def test_the_external_return_is_the_sum_of_the_env_rewards_stepped_by_hand():
+    """LinearizedBatch.reward (appendix G) against the same goals stepped by hand in one gymnasium env."""
+    import numpy as np
+    import torch
+    from gymnasium.utils import seeding
+
+    import pointenv
+
+    path = str(REPO / "checkpoints" / SHIPPED["Ant"])
+    goals = np.array([[1.0, 0.0], [-0.5, 0.8]], np.float32)
+    batch = pointenv.LinearizedBatch("Ant", path, seed=3, workers=2)  # one env per worker: batches of 1
+    batch.reset(2)
+    summed = [batch.step(goals) is not None and batch.reward.copy() for _ in range(3)]
+    batch.close()
+    policy, meta = pointenv.load_linearizer(path, "Ant")
+    seeds = seeding.np_random(3)[0].integers(0, 2**31 - 1, 2)  # the seeds the batch drew
+    for i in range(2):
+        env = pointenv.make_mujoco("Ant")
+        obs = env.reset(seed=int(seeds[i]))[0].astype(np.float32)
+        for k in range(3):
+            total = 0.0
+            for _ in range(meta["macro_step"]):
+                with torch.no_grad():
+                    a = policy(torch.as_tensor(obs)[None], torch.as_tensor(goals[i])[None])[0].numpy()
+                obs, r, *_ = env.step(a)
+                obs, total = obs.astype(np.float32), total + r
+            assert summed[k][i] == pytest.approx(total, abs=1e-9), (i, k)
+        env.close()
