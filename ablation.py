@@ -154,11 +154,7 @@ GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compar
 # running
 def is_finished(run_dir: str, epochs: int) -> bool:
     """A run is finished when its metrics.json is that of the last epoch."""
-    try:
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return json.load(f).get("epoch") == epochs
-    except (OSError, ValueError):
-        return False
+    return metrics.metrics_epoch(run_dir) == epochs
 
 
 def checkpoint_epoch(run_dir: str):

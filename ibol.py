@@ -217,20 +217,6 @@ def atomic_save(obj, path: str):
     os.replace(tmp, path)
 
 
-def load_checkpoint(path: str) -> dict:
-    try:
-        return pointenv.read_checkpoint(path, "ibol")
-    except ValueError as e:  # missing, truncated, or another script's
-        fail(str(e))
-
-
-def metrics_epoch(run_dir: str):
-    """The epoch of the run's last metrics.json, or None."""
-    try:
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return json.load(f).get("epoch")
-    except (OSError, ValueError):
-        return None
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -568,14 +554,13 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
     ckpt, args_path = None, args.resume
-    if args.resume:
-        ckpt, run_dir, epochs = load_checkpoint(args.resume), os.path.dirname(os.path.abspath(args.resume)), args.epochs
-        saved = {"init": "torch", "marginal_u": "shared", **ckpt["args"]}  # checkpoints from before these flags
-        try:
-            args = Args(**saved)
-        except TypeError as e:
-            fail(f"{args_path} holds args this ibol.py does not know: {e}")
-        args.resume, args.epochs = None, epochs or args.epochs
+    if args.resume:  # the saved args, with --epochs as the only change
+        try:  # checkpoints from before --init and --marginal-u continue as they were trained
+            ckpt, args = pointenv.resume_args(Args, args_path, "ibol", args.epochs,
+                                              defaults={"init": "torch", "marginal_u": "shared"})
+        except ValueError as e:  # missing, truncated, another script's, or unknown args
+            fail(str(e))
+        run_dir = os.path.dirname(os.path.abspath(args_path))
     args = resolve_args(args)
     try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
@@ -616,7 +601,7 @@ def main(args: Args):
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
                  f"{str(e).splitlines()[0][:200]}")
-        if start > args.epochs or (start == args.epochs and metrics_epoch(run_dir) == start):
+        if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
             fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = SummaryWriter(run_dir)

@@ -440,24 +440,13 @@ def soft_update(tau: float, *pairs):
             pt.mul_(1 - tau).add_(tau * p)
 
 
-def metrics_epoch(run_dir: str):
-    """The epoch of the run's last metrics.json, or None."""
-    try:
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return json.load(f).get("epoch")
-    except (OSError, ValueError):
-        return None
-
-
 def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, epochs = pointenv.read_checkpoint(ckpt_in, "linearizer_sac"), args.epochs
-            args = Args(**ckpt["args"])
-        except (ValueError, TypeError) as e:
+            ckpt, args = pointenv.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs)
+        except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
-        args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
     if ckpt is not None:
         run_dir = os.path.dirname(os.path.abspath(ckpt_in))
@@ -525,7 +514,7 @@ def main(args: Args):
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
                  f"{str(e).splitlines()[0][:200]}")
-        if start > args.epochs or (start == args.epochs and metrics_epoch(run_dir) == start):
+        if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)
 

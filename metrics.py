@@ -165,6 +165,15 @@ def skill_colors(z: np.ndarray) -> np.ndarray:
     return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
 
 
+def metrics_epoch(run_dir: str):
+    """The epoch of the run's last metrics.json, or None (no file yet, or an unreadable one)."""
+    try:
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return json.load(f).get("epoch")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str, title: str, **info) -> dict:
     """Evaluate a skill policy the same way for every method: appendix I.6's metrics on n skills z from
     the prior, the low-bias figure on EVAL_N_LOW_BIAS more, and the traces figure of the fixed skills.

@@ -195,6 +195,18 @@ def read_checkpoint(path: str, algo: str) -> dict:
     return ckpt
 
 
+def resume_args(args_cls, path: str, algo: str, epochs: int | None, defaults: dict | None = None):
+    """--resume: (the checkpoint, its saved args with --epochs as the only change); ValueError (one line).
+    `defaults` fill fields that older checkpoints lack."""
+    ckpt = read_checkpoint(path, algo)
+    try:
+        args = args_cls(**{**(defaults or {}), **ckpt["args"]})
+    except TypeError as e:
+        raise ValueError(f"{path} holds args this script does not know: {e}") from None
+    args.resume, args.epochs = None, epochs or args.epochs
+    return ckpt, args
+
+
 class RunControl:
     """Ends a training run that cannot go on, the same way in every script, never losing the last checkpoint.
 

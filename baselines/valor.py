@@ -331,11 +331,9 @@ def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, epochs = pointenv.read_checkpoint(ckpt_in, "valor"), args.epochs
-            args = Args(**ckpt["args"])
-        except (ValueError, TypeError) as e:
+            ckpt, args = pointenv.resume_args(Args, ckpt_in, "valor", args.epochs)
+        except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
-        args.resume, args.epochs = None, epochs or args.epochs
     args = resolve_args(args)
     try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
