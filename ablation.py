@@ -105,18 +105,27 @@ def baselines_grid(seeds, epochs=None):
 
 COMPARE_EPOCHS = 500  # 1.6 M env steps: DADS and DIAYN take 4-7 minutes per run here
 CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curves
+METHODS = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py", "DADS": "baselines/dads.py"}
+SHIPPED_LINEARIZERS = {"Ant": "checkpoints/ant_linearizer.pt2", "HalfCheetah": "checkpoints/halfcheetah_linearizer.pt2"}
+MUJOCO_COMPARE_EPOCHS = 1000  # ibol.py's small MuJoCo preset: 1000 epochs x 16 trajectories x 200 steps = 3.2 M
+MUJOCO_CURVE_POINTS = 4  # an evaluation of 2049 MuJoCo rollouts costs about 2 minutes on one worker
 
 
-def compare_grid(seeds, epochs=None):
-    """IBOL and the three baselines at their PointEnv defaults, at the same epochs (default COMPARE_EPOCHS)
-    and hence the same env steps (64 trajectories x 50 steps per epoch), each evaluated CURVE_POINTS times
-    for the learning curves."""
-    epochs = epochs or COMPARE_EPOCHS
-    every = str(max(epochs // CURVE_POINTS, 1))
-    scripts = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py",
-               "DADS": "baselines/dads.py"}
-    return [Run(f"{method.lower()}_s{seed}", script, ["--env", "PointEnv", "--seed", str(seed), "--eval-every", every],
-                epochs, group=method) for seed in seeds for method, script in scripts.items()]
+def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
+    """IBOL and the three baselines at the same epochs and hence the same env steps, each evaluated several
+    times for the learning curves. PointEnv: the PointEnv defaults (64 trajectories x 50 steps per epoch),
+    COMPARE_EPOCHS. Ant, HalfCheetah: IBOL and the '-L' baselines on the shipped linearizer, each at its
+    small MuJoCo preset (16 trajectories x 20 macro steps of 10 per epoch), MUJOCO_COMPARE_EPOCHS, one
+    LinearizedBatch worker per run."""
+    mujoco = env != "PointEnv"
+    epochs = epochs or (MUJOCO_COMPARE_EPOCHS if mujoco else COMPARE_EPOCHS)
+    every = str(max(epochs // (MUJOCO_CURVE_POINTS if mujoco else CURVE_POINTS), 1))
+    extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1"] if mujoco else []  # runs start in REPO
+    prefix = f"{env.lower()}_" if mujoco else ""
+    return [Run(f"{prefix}{m.lower()}_s{seed}", METHODS[m], ["--env", env, *extra, "--seed", str(seed),
+                                                             "--eval-every", every],
+                epochs, group=m, row=f"seed {seed}", col=m if m == "IBOL" else f"{m}-L" if mujoco else m)
+            for seed in seeds for m in (methods or METHODS)]
 
 
 INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],  # this repo before
@@ -311,11 +320,16 @@ def compose_traces(runs, out: str, title: str, path: str):
             ax.set(xticks=[], yticks=[])
             continue
         samples, m = loaded
+        two_d = samples["traces"].shape[-1] == 2  # 1-d locations (HalfCheetah): x against the step
         for tr, c in zip(samples["traces"], metrics.skill_colors(samples["z_fixed"])):
-            ax.plot(tr[:, 0], tr[:, 1], color=c, lw=0.9)
-            ax.plot(tr[-1, 0], tr[-1, 1], "o", color=c, ms=2)
-        lim = samples["s_low_range"]
-        ax.set(xlim=tuple(lim[0]), ylim=tuple(lim[1]), xticks=[], yticks=[], aspect="equal")
+            xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+            ax.plot(xs, ys, color=c, lw=0.9)
+            ax.plot(xs[-1], ys[-1], "o", color=c, ms=2)
+        if m.get("low_bias_ranges") == "fixed":  # PointEnv: the reachable square, the same in every panel
+            lim = samples["s_low_range"]
+            ax.set(xlim=tuple(lim[0]), ylim=tuple(lim[1]), xticks=[], yticks=[], aspect="equal")
+        elif two_d:
+            ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(f"low-bias I {m['low_bias']['mi']:.2f}", fontsize=8)
     for i, row in enumerate(rows):
         axes[i, 0].set_ylabel(row, fontsize=9)
@@ -411,13 +425,17 @@ def compose_compare(runs, out: str, path_prefix: str):
             v = v[k]
         return v
 
-    lines = ["| method | seeds | " + " | ".join(k[0] for k in keys) + " |", "|---|---|" + "---|" * len(keys)]
+    own = {r.name: load_run(os.path.join(out, r.name))[1] for r in done}  # each run's own metrics.json
+    extra = [("1 m cells", lambda m: m.get("visited_cells_1m")),
+             ("external return", lambda m: m.get("external_return", {}).get("mean"))]
+    lines = ["| method | seeds | " + " | ".join(k[0] for k in keys + extra) + " |",
+             "|---|---|" + "---|" * (len(keys) + len(extra))]
     for method in dict.fromkeys(r.group for r in done):
         rs = [results[r.name] for r in done if r.group == method]
-        cells = []
-        for _, part, key in keys:
-            v = np.array([get(x, part, key) for x in rs], dtype=float)
-            cells.append(f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}")
+        columns = [np.array([get(x, part, key) for x in rs], dtype=float) for _, part, key in keys]
+        columns += [np.array([f(own[r.name]) for r in done if r.group == method], dtype=float) for _, f in extra]
+        cells = [("n/a" if np.isnan(v).any() else f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}")
+                 for v in columns]
         lines.append(f"| {method} | {len(rs)} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     with open(f"{path_prefix}_table.md", "w") as f:
@@ -426,6 +444,44 @@ def compose_compare(runs, out: str, path_prefix: str):
                 f"{table}\n")
     print(table)
     return f"{path_prefix}_table.md"
+
+
+def compose_returns(runs, out: str, path: str):
+    """Appendix G, figure 5: for each method (its first seed's run), the external returns of its 2000 prior
+    skills as a histogram stacked by the angle of z (8 sectors, coloured as in the traces)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import hsv_to_rgb
+
+    first = {}
+    for r in runs:
+        loaded = load_run(os.path.join(out, r.name))
+        if r.group not in first and loaded is not None and "external_return" in loaded[0]:
+            first[r.group] = (r.name, loaded[0])
+    if not first:
+        return None
+    pooled = np.concatenate([smp["external_return"] for _, smp in first.values()])
+    edges = np.linspace(pooled.min(), pooled.max() + 1e-9, 41)
+    fig, axes = plt.subplots(1, len(first), figsize=(2.6 * len(first) + 1, 4.2), sharey=True, squeeze=False)
+    sectors = 8
+    for ax, (method, (name, smp)) in zip(axes[0], first.items()):
+        angle = (np.arctan2(smp["z"][:, 1], smp["z"][:, 0]) / (2 * np.pi)) % 1.0
+        sector = np.minimum((angle * sectors).astype(int), sectors - 1)
+        ret = smp["external_return"]
+        ax.hist([ret[sector == k] for k in range(sectors)], bins=edges, stacked=True, orientation="horizontal",
+                color=[hsv_to_rgb([(k + 0.5) / sectors, 0.9, 0.85]) for k in range(sectors)])
+        ax.set_title(f"{method}\n{name}: {ret.mean():.0f} ± {ret.std():.0f}", fontsize=8)
+        ax.set_xlabel("skills")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("external return (the env's reward over the episode)")
+    fig.suptitle(f"appendix G, figure 5: external returns of {len(pooled) // len(first)} skills z ~ N(0, I) per "
+                 "method, stacked by the angle of z", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def compose_coverage(runs, out: str, path: str):
@@ -466,9 +522,11 @@ def compose(grid: str, runs, out: str):
     if grid == "init":
         return compose_curves(runs, out, f"{prefix}_curves.png")
     if grid == "compare":
-        curves = compose_curves(runs, out, f"{prefix}_curves.png")
-        if curves:
-            print(f"composed {curves}")
+        for extra in (compose_curves(runs, out, f"{prefix}_curves.png"), compose_returns(runs, out, f"{prefix}_returns.png"),
+                      compose_traces(runs, out, "the same 49 fixed skills for every method (main paper, figure 1 layout)",
+                                     f"{prefix}_traces.png")):
+            if extra:
+                print(f"composed {extra}")
         return compose_compare(runs, out, prefix)
     return compose_coverage(runs, out, f"{prefix}_coverage.png")
 
@@ -501,7 +559,12 @@ def main(argv=None):
     p.add_argument("--epochs", type=int, default=None,
                    help="epochs of every run (default: ibol 800, baselines the scripts' defaults, compare "
                         f"{COMPARE_EPOCHS}, init 600, coverage 800)")
-    p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID)")
+    p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID, compare on MuJoCo "
+                                               "runs/ablation/compare_ENV)")
+    p.add_argument("--env", default="PointEnv",
+                   help=f"compare only: PointEnv, or {' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer")
+    p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
+                   help=f"compare only: a subset of {' '.join(METHODS)}")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -512,9 +575,23 @@ def main(argv=None):
     a = p.parse_args(argv)
     if (a.epochs is not None and a.epochs < 1) or a.workers < 1 or a.threads < 1:
         p.error("--epochs, --workers and --threads must be >= 1")
+    def refuse(msg):  # one line, exit 2
+        print(f"ablation.py: error: {msg}", file=sys.stderr)
+        sys.exit(2)
+
+    if a.env != "PointEnv" and a.env not in SHIPPED_LINEARIZERS:
+        refuse(f"--env {a.env}: no shipped linearizer in checkpoints/; known: PointEnv, {', '.join(SHIPPED_LINEARIZERS)}")
+    if a.env != "PointEnv" and not os.path.isfile(os.path.join(REPO, SHIPPED_LINEARIZERS[a.env])):
+        refuse(f"--env {a.env}: the shipped linearizer {SHIPPED_LINEARIZERS[a.env]} is missing")
+    unknown = [m for m in a.methods or () if m not in METHODS]
+    if unknown:
+        refuse(f"unknown method {', '.join(unknown)}; known: {', '.join(METHODS)}")
+    if (a.env != "PointEnv" or a.methods) and a.grid != "compare":
+        refuse("--env and --methods are for the compare grid")
     make, default_seeds = GRIDS[a.grid]
-    runs = make(a.seeds or default_seeds, a.epochs)
-    out = a.out or os.path.join("runs", "ablation", a.grid)
+    runs = (make(a.seeds or default_seeds, a.epochs, env=a.env, methods=a.methods) if a.grid == "compare"
+            else make(a.seeds or default_seeds, a.epochs))
+    out = a.out or os.path.join("runs", "ablation", a.grid if a.env == "PointEnv" else f"compare_{a.env}")
     if a.dry_run:
         for r in runs:
             print(" ".join(["python", *r.command(os.path.join(out, r.name), a.threads, a.extra.split())]))

@@ -128,6 +128,13 @@ def coverage(xy: np.ndarray, ranges, bins: int = 32) -> int:
     return int(np.count_nonzero(hist))
 
 
+def visited_cells(paths: np.ndarray, size: float = 1.0) -> int:
+    """Distinct size x size cells (1-d: intervals) that paths (M, steps, d) visit at any step: the state
+    coverage count of later skill-discovery papers (LSD, CSD, METRA: 1 m x 1 m cells)."""
+    cells = np.floor(np.asarray(paths, dtype=np.float64).reshape(-1, paths.shape[-1]) / size).astype(np.int64)
+    return len(np.unique(cells, axis=0))
+
+
 def evaluate_run(samples: dict, paper_ranges=None, seed: int = 0) -> dict:
     """Paper-protocol (B = 32, min-max or given ranges) and low-bias (B = 8, fixed ranges) metrics.
 
@@ -180,7 +187,8 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
 
     rollout(z (M, d), rng, chunk) -> location paths (M, 1 + T * l, loc) of every inner step, or (paths,
     external returns (M,)): the returns of the n prior skills go into eval_samples.npz (external_return)
-    and their mean, std and 5-95 % range into metrics.json (appendix G); draw_z(n) ->
+    and their mean, std and 5-95 % range into metrics.json (appendix G), with visited_cells_1m, the 1 x 1
+    cells (metres on MuJoCo) the n rollouts visit at any inner step; draw_z(n) ->
     (n, d) prior samples (the caller seeds it); loc_range: the env's fixed location range, or None (MuJoCo:
     no range is known, the low-bias figure then uses the same n samples over their min-max range). Writes
     eval_samples.npz, metrics.json and traces.png to run_dir; `info` goes into metrics.json. Each call also
@@ -192,13 +200,15 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
     fixed = loc_range is not None
     # PointEnv resets from this generator; the linearized envs are seeded by their batch (rng None)
     rng, chunk = (np.random.default_rng(seed + 10_000), 100_000) if fixed else (None, 256)
-    out = {}
+    out, cells = {}, None
     for key, m in (("", n), ("_low", EVAL_N_LOW_BIAS if fixed else 0)):
         z = draw_z(m)
         if m:
             out["z" + key] = z
             paths, returns = _paths_and_returns(rollout(z, rng, chunk))
             out["s" + key] = paths[:, -1]
+            if key == "":
+                cells = visited_cells(paths)
             if key == "" and returns is not None:  # appendix G: the external return of each prior skill
                 out["external_return"] = returns
     if not fixed:
@@ -210,7 +220,8 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
 
     result = evaluate_run(out, seed=seed)
     result.update(info, low_bias_ranges="fixed" if fixed else "min-max of S_T",
-                  coverage=coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32)
+                  coverage=coverage(out["s"], [tuple(r) for r in out["s_low_range"]]), coverage_bins=32,
+                  visited_cells_1m=cells)
     if "external_return" in out:
         r = out["external_return"]
         result["external_return"] = {"mean": float(r.mean()), "std": float(r.std()), "p5": float(np.percentile(r, 5)),

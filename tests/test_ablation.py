@@ -150,3 +150,60 @@ def test_ray_path_gives_the_same_run_directories(tmp_path):
         assert ablation.is_finished(str(tmp_path / "r" / n), 1), n
         assert {"args.json", "checkpoint.pt", "eval_samples.npz", "metrics.json", "traces.png"} <= set(
             os.listdir(tmp_path / "r" / n))
+
+
+def test_an_interrupted_run_with_a_checkpoint_resumes_instead_of_moving_aside(tmp_path):
+    import torch
+
+    runs = ablation.compare_grid((1,), epochs=7)
+    fake_run(tmp_path / runs[0].name, epoch=3)
+    torch.save({"epoch": 5}, tmp_path / runs[0].name / "checkpoint.pt")
+    todo = ablation.pending(runs[:1], str(tmp_path))
+    assert todo[0].resume and (tmp_path / runs[0].name).exists()
+    assert todo[0].command("d", 1) == ["ibol.py", "--resume", os.path.join("d", "checkpoint.pt"), "--epochs", "7"]
+
+
+def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
+    runs = ablation.compare_grid((1, 2), env="Ant")
+    assert len(runs) == 8 and {r.epochs for r in runs} == {1000}  # x 16 trajectories x 200 steps for all
+    for r in runs:
+        assert r.args[:6] == ["--env", "Ant", "--linearizer", "checkpoints/ant_linearizer.pt2", "--workers", "1"]
+        assert r.args[r.args.index("--eval-every") + 1] == "250" and r.name.startswith("ant_")
+    assert [r.col for r in runs[:4]] == ["IBOL", "DIAYN-L", "VALOR-L", "DADS-L"]
+    assert [r.group for r in ablation.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
+
+
+def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path):
+    runs = ablation.compare_grid((1,), epochs=5, env="Ant")
+    for i, r in enumerate(runs):
+        fake_run(tmp_path / r.name, epoch=5, seed=i)
+        with np.load(tmp_path / r.name / "eval_samples.npz") as f:
+            data = dict(f)
+        np.savez(tmp_path / r.name / "eval_samples.npz", **data, external_return=data["z"][:, 0] * (i + 1))
+    path = ablation.compose_returns(runs, str(tmp_path), str(tmp_path / "returns.png"))
+    assert path and os.path.getsize(path) > 10_000
+    assert ablation.compose_returns(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["compare", "--env", "Hopper"], "--env Hopper: no shipped linearizer in checkpoints/"),
+    (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
+    (["ibol", "--env", "Ant"], "--env and --methods are for the compare grid"),
+])
+def test_bad_compare_input_is_one_line(tmp_path, args, message):
+    proc = run("ablation.py", *args, "--out", "o", cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_one_epoch_compare_on_the_shipped_ant_linearizer(tmp_path):
+    proc = run("ablation.py", "compare", "--env", "Ant", "--epochs", "1", "--seeds", "1", "--workers", "2",
+               "--out", "g", "--extra", "--num-trajectories 2 --eval-trajectories 16", cwd=tmp_path)
+    assert "4 to run" in proc.stdout and "FAILED" not in proc.stdout
+    table = (tmp_path / "g" / "compare_table.md").read_text()
+    for method in ("IBOL", "DIAYN", "VALOR", "DADS"):
+        assert f"| {method} | 1 |" in table
+    for f in ("compare_vs_bins.png", "compare_returns.png", "compare_traces.png", "compare_curves.png"):
+        assert (tmp_path / "g" / f).stat().st_size > 10_000, f
+    m = json.loads((tmp_path / "g" / "ant_dads_s1" / "metrics.json").read_text())
+    assert m["env"] == "Ant" and m["external_return"]["n"] == 16 and m["visited_cells_1m"] >= 1
