@@ -3,6 +3,9 @@
   python ablation.py ibol        # appendix J, figure 8: IBOL on PointEnv, beta x lambda, plus the no-u row
   python ablation.py baselines   # appendix J, figure 9: DIAYN, DADS, VALOR x alpha {1e1, 1e-1, 1e-3}, auto
   python ablation.py compare     # appendix E, F, I.6: IBOL and the baselines at equal budgets, over seeds
+  python ablation.py compare --env Ant   # the same with the '-L' baselines on the shipped linearizer, plus
+                                         # appendix G's figure 5 (external returns)
+  python ablation.py xyo         # appendix I.2, figure 7: DIAYN-, VALOR-, DADS-XYO on the Ant linearizer
   python ablation.py init        # SPEC 8c: IBOL with PyTorch's or the authors' init, u shared or per pair
   python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
 
@@ -128,6 +131,17 @@ def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
             for seed in seeds for m in (methods or METHODS)]
 
 
+def xyo_grid(seeds, epochs=None, env="Ant", methods=None):
+    """Appendix I.2, figure 7: DIAYN-XYO, VALOR-XYO and DADS-XYO on the shipped linearizer (--xyo: the x-y
+    prior; the location dims hidden from the policy and given alone to the discriminator, decoder or skill
+    dynamics), at the compare grid's epochs and evaluations."""
+    runs = compare_grid(seeds, epochs, env=env, methods=[m for m in (methods or METHODS) if m != "IBOL"])
+    for r in runs:
+        r.name, r.col = r.name.replace(f"_s", "_xyo_s", 1), f"{r.group}-XYO"
+        r.args = [*r.args, "--xyo"]
+    return runs
+
+
 INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],  # this repo before
                  "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
                  "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}  # the code's
@@ -156,6 +170,7 @@ def coverage_grid(seeds, epochs=None, env="Ant"):
 
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
+         "xyo": (xyo_grid, (1,)),
          "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4))}
 
 
@@ -521,6 +536,9 @@ def compose(grid: str, runs, out: str):
         return compose_traces(runs, out, "baselines on PointEnv (appendix J, figure 9)", f"{prefix}_traces.png")
     if grid == "init":
         return compose_curves(runs, out, f"{prefix}_curves.png")
+    if grid == "xyo":
+        return compose_traces(runs, out, "appendix I.2, figure 7: the baselines with the x-y prior (-XYO)",
+                              f"{prefix}_traces.png")
     if grid == "compare":
         for extra in (compose_curves(runs, out, f"{prefix}_curves.png"), compose_returns(runs, out, f"{prefix}_returns.png"),
                       compose_traces(runs, out, "the same 49 fixed skills for every method (main paper, figure 1 layout)",
@@ -562,9 +580,10 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID, compare on MuJoCo "
                                                "runs/ablation/compare_ENV)")
     p.add_argument("--env", default="PointEnv",
-                   help=f"compare only: PointEnv, or {' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer")
+                   help=f"compare and xyo: PointEnv (compare's default), or {' or '.join(SHIPPED_LINEARIZERS)} on "
+                        "its shipped linearizer (xyo's default: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
-                   help=f"compare only: a subset of {' '.join(METHODS)}")
+                   help=f"compare and xyo: a subset of {' '.join(METHODS)}")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -586,12 +605,15 @@ def main(argv=None):
     unknown = [m for m in a.methods or () if m not in METHODS]
     if unknown:
         refuse(f"unknown method {', '.join(unknown)}; known: {', '.join(METHODS)}")
-    if (a.env != "PointEnv" or a.methods) and a.grid != "compare":
-        refuse("--env and --methods are for the compare grid")
+    env = "Ant" if a.grid == "xyo" and a.env == "PointEnv" else a.env  # the x-y prior needs a MuJoCo env
+    if (env != "PointEnv" or a.methods) and a.grid not in ("compare", "xyo"):
+        refuse("--env and --methods are for the compare and xyo grids")
+    if a.methods == ["IBOL"] and a.grid == "xyo":
+        refuse("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     make, default_seeds = GRIDS[a.grid]
-    runs = (make(a.seeds or default_seeds, a.epochs, env=a.env, methods=a.methods) if a.grid == "compare"
+    runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo")
             else make(a.seeds or default_seeds, a.epochs))
-    out = a.out or os.path.join("runs", "ablation", a.grid if a.env == "PointEnv" else f"compare_{a.env}")
+    out = a.out or os.path.join("runs", "ablation", a.grid if env == "PointEnv" else f"{a.grid}_{env}")
     if a.dry_run:
         for r in runs:
             print(" ".join(["python", *r.command(os.path.join(out, r.name), a.threads, a.extra.split())]))

@@ -188,7 +188,7 @@ def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path
 @pytest.mark.parametrize("args, message", [
     (["compare", "--env", "Hopper"], "--env Hopper: no shipped linearizer in checkpoints/"),
     (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
-    (["ibol", "--env", "Ant"], "--env and --methods are for the compare grid"),
+    (["ibol", "--env", "Ant"], "--env and --methods are for the compare and xyo grids"),
 ])
 def test_bad_compare_input_is_one_line(tmp_path, args, message):
     proc = run("ablation.py", *args, "--out", "o", cwd=tmp_path, check=False)
@@ -207,3 +207,10 @@ def test_one_epoch_compare_on_the_shipped_ant_linearizer(tmp_path):
         assert (tmp_path / "g" / f).stat().st_size > 10_000, f
     m = json.loads((tmp_path / "g" / "ant_dads_s1" / "metrics.json").read_text())
     assert m["env"] == "Ant" and m["external_return"]["n"] == 16 and m["visited_cells_1m"] >= 1
+
+
+def test_the_xyo_grid_is_figure_7():
+    runs = ablation.xyo_grid((1,))
+    assert [r.col for r in runs] == ["DIAYN-XYO", "VALOR-XYO", "DADS-XYO"]
+    assert all(r.args[-1] == "--xyo" and "checkpoints/ant_linearizer.pt2" in r.args for r in runs)
+    assert [r.name for r in runs] == ["ant_diayn_xyo_s1", "ant_valor_xyo_s1", "ant_dads_xyo_s1"]
