@@ -540,9 +540,10 @@ def compose(grid: str, runs, out: str):
         return compose_traces(runs, out, "appendix I.2, figure 7: the baselines with the x-y prior (-XYO)",
                               f"{prefix}_traces.png")
     if grid == "compare":
-        for extra in (compose_curves(runs, out, f"{prefix}_curves.png"), compose_returns(runs, out, f"{prefix}_returns.png"),
-                      compose_traces(runs, out, "the same 49 fixed skills for every method (main paper, figure 1 layout)",
-                                     f"{prefix}_traces.png")):
+        title = "the same 49 fixed skills for every method (main paper, figure 1 layout)"
+        for extra in (compose_curves(runs, out, f"{prefix}_curves.png"),
+                      compose_returns(runs, out, f"{prefix}_returns.png"),
+                      compose_traces(runs, out, title, f"{prefix}_traces.png")):
             if extra:
                 print(f"composed {extra}")
         return compose_compare(runs, out, prefix)
@@ -599,7 +600,8 @@ def main(argv=None):
         sys.exit(2)
 
     if a.env != "PointEnv" and a.env not in SHIPPED_LINEARIZERS:
-        refuse(f"--env {a.env}: no shipped linearizer in checkpoints/; known: PointEnv, {', '.join(SHIPPED_LINEARIZERS)}")
+        refuse(f"--env {a.env}: no shipped linearizer in checkpoints/; known: PointEnv, "
+               f"{', '.join(SHIPPED_LINEARIZERS)}")
     if a.env != "PointEnv" and not os.path.isfile(os.path.join(REPO, SHIPPED_LINEARIZERS[a.env])):
         refuse(f"--env {a.env}: the shipped linearizer {SHIPPED_LINEARIZERS[a.env]} is missing")
     unknown = [m for m in a.methods or () if m not in METHODS]
