@@ -84,9 +84,9 @@ def test_a_signal_stops_at_an_epoch_boundary_and_the_printed_resume_is_bit_exact
 
 
 def test_a_second_signal_stops_at_once_and_keeps_the_last_checkpoint(tmp_path):
-    proc = start("ibol.py", *TINY["ibol.py"], "--epochs", "100000", "--num-trajectories", "4000",
+    proc = start("ibol.py", *TINY["ibol.py"], "--epochs", "100000", "--num-trajectories", "1000",
                  "--checkpoint-every", "1", "--run-dir", "x",
-                 cwd=tmp_path)  # epochs of about a second
+                 cwd=tmp_path)  # epochs of a fraction of a second
     wait_for(tmp_path / "x" / "checkpoint.pt", proc)
     proc.send_signal(signal.SIGINT)
     assert "stopping after this epoch" in proc.stderr.readline() + proc.stderr.readline()  # the first was heard
