@@ -217,8 +217,6 @@ def atomic_save(obj, path: str):
     os.replace(tmp, path)
 
 
-
-
 # ----------------------------------------------------------------------------------------------------
 # networks (appendix I.3)
 def xavier_zero_(layer: nn.Linear) -> nn.Linear:
@@ -491,7 +489,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
 
 @torch.no_grad()
 def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rng: np.random.Generator,
-                   chunk: int) -> np.ndarray:
+                   chunk: int) -> tuple[np.ndarray, np.ndarray]:
     """Roll out pi_z(g | s, z) for each row of z (M, d) -> the location path (M, 1 + T * l, loc) of every
     inner step (l = 1 on PointEnv) and the external return (M,) (appendix G: the env's reward summed over
     every inner step), `chunk` skills at a time."""
