@@ -674,9 +674,7 @@ def main(args: Args):
             result = run_evaluation(args.epochs)
     except pointenv.WorkerDied as e:
         bar.close()
-        if control.stop:  # a signal sent to the whole process group stopped the workers too
-            control.exit(128 + control.signum, f"stopped during an epoch whose workers got the signal too ({e})")
-        control.exit(1, f"error: {e}")
+        control.worker_died(e)
     control.close()
     writer.close()
     bar.close()

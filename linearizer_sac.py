@@ -626,7 +626,7 @@ def main(args: Args):
             result = evaluate(args, lin_path, run_dir, args.epochs)
     except pointenv.WorkerDied as e:  # the evaluation's LinearizedBatch
         bar.close()
-        control.exit(128 + control.signum if control.stop else 1, f"error: {e}")
+        control.worker_died(e)
     control.close()
     writer.close()
     for e in envs:

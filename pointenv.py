@@ -253,6 +253,13 @@ class RunControl:
     def stopped(self, epoch: int):
         self.exit(128 + self.signum, f"stopped by {signal.Signals(self.signum).name} after epoch {epoch}")
 
+    def worker_died(self, error: Exception):
+        """A LinearizedBatch worker ended: exit 1, or 128 + signal when a signal to the whole process group
+        stopped the workers too."""
+        if self.stop:
+            self.exit(128 + self.signum, f"stopped during an epoch whose workers got the signal too ({error})")
+        self.exit(1, f"error: {error}")
+
     def check(self, epoch: int, terms: dict):
         bad = [f"{k} = {v}" for k, v in terms.items() if not math.isfinite(v)]
         if bad:
