@@ -304,7 +304,7 @@ def _plot_bin_sweep(names, samples, ranges, path):
     keys = [("mi", "I(Z; S_T)"), ("wsepin", "WSEPIN"), ("sepin@1", "SEPIN@1")]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     for i, (name, smp) in enumerate(zip(names, samples)):
-        color = f"C{i % 10}"
+        color = plt.cm.tab20(i % 20)  # 20 distinct colours: a 3-seed, 4-method comparison has 12 runs
         rows = [skill_metrics(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
         chance = [permutation_baseline(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
         for ax, (k, _) in zip(axes, keys):
