@@ -132,6 +132,7 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
     (["--env", "Ant", "--macro-step", "7"], "must divide Ant's horizon 200"),
     (["--run-dir", "exists"], "exists"),
     (["--reward", "euclidean", "--goal-dims", "all"], "excludes the velocity dims"),
+    (["--lr", "nan"], "--lr must be finite"),
     (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
     (["--resume", "exists/corrupt.pt"], "cannot read checkpoint exists/corrupt.pt"),
     (["--resume", "exists/ibol.pt"], "is a checkpoint of 'ibol', not of 'linearizer_sac'"),

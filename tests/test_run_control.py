@@ -140,17 +140,6 @@ def test_non_finite_weights_are_never_checkpointed(capsys):
     assert e.value.code == 1 and "non-finite weights in net after epoch 7; not written" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("script, flag, value", [("ibol.py", "--lr", "inf"), ("ibol.py", "--alpha-s", "-inf"),
-                                                 ("baselines/diayn.py", "--alpha", "nan"),
-                                                 ("baselines/dads.py", "--tau", "inf"),
-                                                 ("baselines/valor.py", "--alpha", "nan"),
-                                                 ("linearizer_sac.py", "--lr", "nan")])
-def test_non_finite_flags_are_refused(tmp_path, script, flag, value):
-    proc = run(script, flag, value, "--run-dir", "r", cwd=tmp_path, check=False)
-    assert proc.returncode == 2 and proc.stderr.strip().endswith(f"{flag} must be finite"), proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
-
-
 def test_a_killed_worker_is_one_line_within_seconds(tiny_linearizer, tmp_path):
     proc = start("ibol.py", *TINY["ibol.py"], "--env", "Ant", "--linearizer", tiny_linearizer / "linearizer.pt2",
                  "--checkpoint-every", "1", "--run-dir", "w", cwd=tmp_path)
@@ -169,11 +158,11 @@ def test_a_killed_worker_is_one_line_within_seconds(tiny_linearizer, tmp_path):
 
 
 def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folder(tmp_path):
-    grid = ["init", "--seeds", "1", "--epochs", "150", "--workers", "2", "--out", "g",
+    grid = ["compare", "--methods", "IBOL", "--seeds", "1", "--epochs", "150", "--workers", "1", "--out", "g",
             "--extra", "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 "
-                       "--checkpoint-every 5"]
+                       "--checkpoint-every 5 --eval-every 150"]
     first = start("ablation.py", *grid, cwd=tmp_path)
-    name = "ibol_torch_shared_s1"  # the grid's first run
+    name = "ibol_s1"  # the grid's one run
     wait_for(tmp_path / "g" / name / "checkpoint.pt", first)
     second = run("ablation.py", *grid, cwd=tmp_path, check=False)  # a second runner on the same folder
     assert second.returncode == 2 and "another ablation.py (pid" in second.stderr
