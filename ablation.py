@@ -54,6 +54,7 @@ class Run:
     col: str = ""
     group: str = ""  # compare: the method; coverage: the reward and l
     resume: bool = False  # continue from run_dir/checkpoint.pt (with the args saved in it)
+    cost: float = 1.0  # relative seconds per epoch: the local runner starts the costliest runs first
 
     def command(self, run_dir: str, threads: int, extra=()) -> list[str]:
         if self.resume:
@@ -110,8 +111,14 @@ COMPARE_EPOCHS = 500  # 1.6 M env steps: DADS and DIAYN take 4-7 minutes per run
 CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curves
 METHODS = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py", "DADS": "baselines/dads.py"}
 SHIPPED_LINEARIZERS = {"Ant": "checkpoints/ant_linearizer.pt2", "HalfCheetah": "checkpoints/halfcheetah_linearizer.pt2"}
-MUJOCO_COMPARE_EPOCHS = 1000  # ibol.py's small MuJoCo preset: 1000 epochs x 16 trajectories x 200 steps = 3.2 M
-MUJOCO_CURVE_POINTS = 4  # an evaluation of 2049 MuJoCo rollouts costs about 2 minutes on one worker
+# The MuJoCo grid's budget is what two cores give in 90 minutes: 300 epochs x 16 trajectories x 200 env steps
+# = 0.96 M env steps per run (ibol.py's own small preset trains 1000 epochs). An evaluation (2049 rollouts of
+# 200 steps, 0.41 M env steps) costs about 4.5 minutes on one worker beside another run, as much as 130
+# epochs of VALOR's training, so the curves have two points: epochs 150 and 300.
+MUJOCO_COMPARE_EPOCHS = 300
+MUJOCO_CURVE_POINTS = 2
+# seconds per epoch on the Ant linearizer, two runs side by side on 1 worker each (charts/SPS, 3200 env steps)
+MUJOCO_COST = {"IBOL": 1.2, "DIAYN": 2.9, "VALOR": 1.6, "DADS": 3.45}
 
 
 def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
@@ -127,7 +134,8 @@ def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
     prefix = f"{env.lower()}_" if mujoco else ""
     return [Run(f"{prefix}{m.lower()}_s{seed}", METHODS[m], ["--env", env, *extra, "--seed", str(seed),
                                                              "--eval-every", every],
-                epochs, group=m, row=f"seed {seed}", col=m if m == "IBOL" else f"{m}-L" if mujoco else m)
+                epochs, group=m, row=f"seed {seed}", col=m if m == "IBOL" else f"{m}-L" if mujoco else m,
+                cost=MUJOCO_COST[m] if mujoco else 1.0)
             for seed in seeds for m in (methods or METHODS)]
 
 
@@ -262,6 +270,7 @@ def status(name: str, rc) -> str:
 
 
 def run_local(runs, out: str, workers: int, threads: int, extra=()):
+    runs = sorted(runs, key=lambda r: -r.cost * r.epochs)  # longest first: the grid ends sooner on few cores
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one subprocess
         for name, rc, secs in pool.map(lambda r: run_one_local(r, out, threads, extra), runs):
             print(f"  {name}: {status(name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"

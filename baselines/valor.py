@@ -19,7 +19,7 @@ with continuous Gaussian contexts, as in the IBOL comparison, there is no count 
 Small default on PointEnv (appendix J's width 32 and lr 3e-4, 2000 epochs instead of 5e3 (--paper);
 measured 2.5 minutes beside one other run; low-bias I 1.66 against 0.46 untrained):
     python baselines/valor.py --env PointEnv
-On a linearizer (VALOR-L, appendix I.4: width 512, lr 1e-4 with --paper):
+On a linearizer (VALOR-L; small preset lr 1e-3, width 64; appendix I.4's width 512, lr 1e-4 with --paper):
     python baselines/valor.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
 --xyo hides the location dims from the policy and gives them alone to the decoder (appendix I.2, figure 7).
 
@@ -116,12 +116,16 @@ class Args:
     bit-exact with the uninterrupted run"""
 
 
-_MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, decoder_stride=1, obs_norm="ema")
+# The small MuJoCo preset takes lr 1e-3 (the paper's 1e-4 is kept by --paper). Measured on the shipped Ant
+# linearizer, seed 1, 16 trajectories, 1 worker: at lr 1e-4 the low-bias I(Z;S_T) stayed at chance (0.223
+# against 0.211 at epoch 250, 0.280/0.251 at 500, 0.230/0.227 at 750); at lr 1e-3 it is 0.504/0.351 at 150
+# and 0.551/0.319 at 300. The decoder's loss stays near the prior's entropy (2.84) either way.
+_MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-3, hidden=64, decoder_stride=1, obs_norm="ema")
 PRESETS = {
     "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, decoder_stride=10, obs_norm="random"),
     **{name: _MUJOCO for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
-PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64)
+PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4)
                                           for n in ("Ant", "HalfCheetah", "Hopper", "Humanoid")}}
 BETA_EPS = 1e-6
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0

@@ -165,11 +165,13 @@ def test_an_interrupted_run_with_a_checkpoint_resumes_instead_of_moving_aside(tm
 
 def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
     runs = ablation.compare_grid((1, 2), env="Ant")
-    assert len(runs) == 8 and {r.epochs for r in runs} == {1000}  # x 16 trajectories x 200 steps for all
+    assert len(runs) == 8 and {r.epochs for r in runs} == {300}  # x 16 trajectories x 200 steps for all
     for r in runs:
         assert r.args[:6] == ["--env", "Ant", "--linearizer", "checkpoints/ant_linearizer.pt2", "--workers", "1"]
-        assert r.args[r.args.index("--eval-every") + 1] == "250" and r.name.startswith("ant_")
+        assert r.args[r.args.index("--eval-every") + 1] == "150" and r.name.startswith("ant_")
     assert [r.col for r in runs[:4]] == ["IBOL", "DIAYN-L", "VALOR-L", "DADS-L"]
+    costs = [r.cost for r in runs[:4]]  # the local runner starts the costliest first: DADS, DIAYN, VALOR, IBOL
+    assert sorted(costs, reverse=True) == [costs[3], costs[1], costs[2], costs[0]]
     assert [r.group for r in ablation.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
 
 
