@@ -304,6 +304,11 @@ class BetaPolicy(nn.Module):
         h = torch.tanh(self.fc2(torch.tanh(self.fc_s(s) + self.fc_c(c))))
         return F.softplus(self.head(h)) + 1.05
 
+    def mode(self, s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        """The mode of each Beta(a, b), (a - 1) / (a + b - 2) in (0, 1) (a, b > 1): the deterministic skill."""
+        a, b = split_ab(self(s, c))
+        return (a - 1) / (a + b - 2)
+
 
 class LSTMBetaPolicy(nn.Module):
     """pi_s(g_t | s_0..s_t) for --no-u: an LSTM over the states, then a Beta head (appendix J)."""
@@ -499,11 +504,11 @@ def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rn
         s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
         path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
-            a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
             if sample:
+                a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
                 x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
             else:
-                x = (a - 1) / (a + b - 2)  # the mode of Beta(a, b), a, b > 1
+                x = nets["pi_z"].mode(nets["obs_norm"](s), zc)
             s = torch.from_numpy(env.step(to_action(x, low, high)))
             path.append(env.trace)  # (chunk, l, loc)
             ret += env.reward
@@ -525,6 +530,16 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, *
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
                                        policy="sample" if args.eval_sample else "mode", env=args.env, **progress)
+
+
+def export_skill_policy(args: Args, env, pi, norm, low, high, epoch: int, run_dir: str) -> str:
+    """skill_policy.pt2 beside checkpoint.pt: (raw obs, z) -> the goal of pi_z's mode, for downstream.py."""
+    obs_dim = env.observation_space.shape[0]
+    path = os.path.join(run_dir, "skill_policy.pt2")
+    pointenv.export_skill_policy(pi, norm, range(obs_dim), low, high, dict(
+        env=args.env, method="IBOL", dim_z=args.dim_z, obs_dim=obs_dim, goal_dim=len(low),
+        linearizer=args.linearizer, epoch=epoch, seed=args.seed), path)
+    return path
 
 
 def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
@@ -679,6 +694,9 @@ def main(args: Args):
     writer.close()
     bar.close()
     env.close()
+    if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
+        path = export_skill_policy(args, env, nets["pi_z"], nets["obs_norm"], low, high, result["epoch"], run_dir)
+        print(f"wrote {path}")
     if args.capture_video:
         print(f"wrote {capture_video(args, nets, low, high, run_dir)}")
     p, lb = result["paper"], result["low_bias"]

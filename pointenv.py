@@ -12,7 +12,8 @@ that both give identical trajectories for the same actions.
 The MuJoCo part (appendix I.2, SPEC section 3): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah,
 Hopper and Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
 checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
-its metadata) without importing linearizer_sac.py.
+its metadata) without importing linearizer_sac.py; `export_skill_policy` and `load_skill_policy` do the
+same for the skill policies (pi_z's mode) that the skill-discovery scripts hand to downstream.py.
 
 Run control (shared so that every training script stops alike): `RunControl` turns Ctrl-C and SIGTERM
 into a stop at the next epoch boundary with a checkpoint, stops a run at its first non-finite loss and
@@ -314,6 +315,88 @@ def load_linearizer(path: str, env_name: str | None = None):
         log.setLevel(level)
     if env_name is not None and meta.get("env") != env_name:
         raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
+    return policy, meta
+
+
+def linearizer_id(policy) -> str:
+    """A fingerprint of a linearizer's weights: sha256 over its parameters and buffers in order, 16 hex
+    digits. The same weights give the same id whatever the file's bytes or name."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in policy.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------------------------------
+# skill policies (appendix I.5): what ibol.py and the baselines export beside checkpoint.pt for downstream.py
+SKILL_POLICY = "skill_policy"  # meta.json's "kind"
+
+
+def export_skill_policy(pi, norm, keep, low, high, meta: dict, path: str):
+    """Save the frozen skill policy (obs (B, D) raw, z (B, d)) -> goal (B, G): the state normalization
+    `norm`, the dims `keep` the policy sees (all but the location dims under --xyo), pi.mode(s, z) in
+    (0, 1)^G and its map to the linearizer's goal box [low, high] (appendix I.5: the meta-controller runs
+    the mode of the skill policy). A torch.export program with meta.json (env, method, dim_z, obs_dim,
+    goal_dim, linearizer, epoch, seed, plus the linearizer's linearizer_id), written atomically and through
+    memory, so the same weights give the same bytes."""
+    import copy
+    import io
+
+    import torch
+
+    class SkillPolicy(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.pi, self.norm = copy.deepcopy(pi).eval(), copy.deepcopy(norm).eval()
+            self.register_buffer("keep", torch.as_tensor(list(keep), dtype=torch.long))
+            self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32).clone())
+            self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32).clone())
+
+        def forward(self, obs, z):
+            s = self.norm(obs).index_select(-1, self.keep)
+            return self.low + (self.high - self.low) * self.pi.mode(s, z)
+
+    meta = {"kind": SKILL_POLICY, **meta, "linearizer_id": linearizer_id(load_linearizer(meta["linearizer"])[0])}
+    batch = torch.export.Dim("batch", min=1)
+    program = torch.export.export(SkillPolicy(), (torch.zeros(2, meta["obs_dim"]), torch.zeros(2, meta["dim_z"])),
+                                  dynamic_shapes=({0: batch}, {0: batch}))
+    buf = io.BytesIO()
+    torch.export.save(program, buf, extra_files={"meta.json": json.dumps(meta)})
+    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
+    with open(tmp, "wb") as f:
+        f.write(buf.getvalue())
+    os.replace(tmp, path)
+
+
+def load_skill_policy(path: str, env_name: str | None = None, linearizer: str | None = None):
+    """(policy, meta) from a skill_policy.pt2; ValueError (one line) for a file that is not one, or one
+    trained for another env or on another linearizer (compared by linearizer_id: the weights)."""
+    import torch
+
+    extra = {"meta.json": ""}
+    log = logging.getLogger("torch.export")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        if not os.path.isfile(path):
+            raise ValueError(f"{path} is not a skill policy (no such file)")
+        try:
+            policy = torch.export.load(path, extra_files=extra).module()
+            meta = json.loads(extra["meta.json"])
+        except Exception as e:
+            raise ValueError(f"{path} is not a skill policy ({type(e).__name__})") from None
+    finally:
+        log.setLevel(level)
+    if not isinstance(meta, dict) or meta.get("kind") != SKILL_POLICY:
+        raise ValueError(f"{path} is not a skill policy (a linearizer or another export?)")
+    if env_name is not None and meta.get("env") != env_name:
+        raise ValueError(f"{path} is a skill policy for {meta.get('env')!r}, not for {env_name!r}")
+    if linearizer is not None and meta.get("linearizer_id") != linearizer_id(load_linearizer(linearizer)[0]):
+        raise ValueError(f"{path} was trained on the linearizer {meta.get('linearizer')!r} "
+                         f"(id {meta.get('linearizer_id')}), not on {linearizer}")
     return policy, meta
 
 

@@ -288,6 +288,18 @@ def views(args, env, norm: ObsNormalizer, s_raw: torch.Tensor):
     return s[..., keep], s[..., loc]
 
 
+def export_skill_policy(args: Args, env, pi, norm, low, high, epoch: int, run_dir: str) -> str:
+    """skill_policy.pt2 beside checkpoint.pt: (raw obs, z) -> the goal of pi's mode on the dims the policy
+    sees (views: all but the location dims under --xyo), for downstream.py."""
+    obs_dim = env.observation_space.shape[0]
+    keep = [i for i in range(obs_dim) if not (args.xyo and i in env.loc_dims)]
+    path = os.path.join(run_dir, "skill_policy.pt2")
+    pointenv.export_skill_policy(pi, norm, keep, low, high, dict(
+        env=args.env, method="DIAYN-XYO" if args.xyo else "DIAYN-L", dim_z=args.dim_z, obs_dim=obs_dim,
+        goal_dim=len(low), linearizer=args.linearizer, epoch=epoch, seed=args.seed), path)
+    return path
+
+
 def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
     return (low + (high - low) * x).numpy()
 
@@ -530,6 +542,8 @@ def main(args: Args):
     writer.close()
     bar.close()
     env.close()
+    if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
+        print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, result['epoch'], run_dir)}")
     p, lb = result["paper"], result["low_bias"]
     print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
           f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "

@@ -39,3 +39,13 @@ def tiny_linearizer(tmp_path_factory):
     run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
         "--run-dir", "r", cwd=d)
     return d / "r"
+
+
+@pytest.fixture(scope="session")
+def tiny_skills(tiny_linearizer, tmp_path_factory):
+    """ibol.py's skill_policy.pt2 after 1 tiny epoch on the tiny Ant linearizer (downstream.py's input)."""
+    d = tmp_path_factory.mktemp("skills")
+    run("ibol.py", "--env", "Ant", "--linearizer", str(tiny_linearizer / "linearizer.pt2"), "--epochs", "1",
+        "--num-trajectories", "2", "--num-u-samples", "4", "--num-z-samples", "2", "--eval-trajectories", "4",
+        "--threads", "1", "--workers", "1", "--run-dir", "r", cwd=d)
+    return d / "r" / "skill_policy.pt2"

@@ -225,3 +225,18 @@ def test_l_variant_on_the_tiny_linearizer(tiny_linearizer, tmp_path, script, ext
     assert ckpt["args"]["hidden"] == 64 and ckpt["args"]["obs_norm"] == "ema"  # the small MuJoCo preset
     first = next(v for k, v in ckpt["model"]["pi"].items() if k.endswith("weight"))
     assert first.shape[1] == (27 if extra else 29) + 2  # the policy's input: state (x-y hidden with --xyo) and z
+    # the exported skill policy (downstream.py's) is the script's pi mode on the policy's view of the state
+    import pointenv
+
+    policy, meta = pointenv.load_skill_policy(str(r / "skill_policy.pt2"), "Ant", lin)
+    assert meta["method"] == f"{script.upper()}{'-XYO' if extra else '-L'}" and meta["dim_z"] == 2
+    mod = {"diayn": diayn, "dads": dads, "valor": valor}[script]
+    pi = mod.BetaPolicy(first.shape[1] - 2, 2, 29, 64)
+    pi.load_state_dict(ckpt["model"]["pi"])
+    norm = mod.ObsNormalizer(ckpt["model"]["obs_norm"]["mean"], ckpt["model"]["obs_norm"]["std"])
+    obs, z = torch.randn(5, 29) * 3, torch.randn(5, 2)
+    args = mod.Args(env="Ant", xyo=bool(extra))
+    env = type("E", (), {"loc_dims": (0, 1)})()
+    with torch.no_grad():
+        want = -1 + 2 * pi.mode(mod.views(args, env, norm, obs)[0], z)  # to_action onto the goal box [-1, 1]
+        assert torch.allclose(policy(obs, z), want, atol=1e-6)

@@ -184,6 +184,15 @@ def test_ibol_on_the_tiny_linearizer(tiny_linearizer, tmp_path):
     assert float(ckpt["model"]["obs_norm"]["std"].min()) != 1.0  # the EMA moved and is in the checkpoint
     with np.load(r / "eval_samples.npz") as f:
         assert f["s"].shape == (8, 2)
+    # the exported skill policy (downstream.py's) gives pi_z's mode mapped onto the goal box, as the evaluation
+    policy, meta = pointenv.load_skill_policy(str(r / "skill_policy.pt2"), "Ant", lin)
+    assert (meta["method"], meta["epoch"], meta["goal_dim"], meta["obs_dim"]) == ("IBOL", 2, 29, 29)
+    pi_z = ibol.BetaPolicy(29, 2, 29, 64, init="torch")
+    pi_z.load_state_dict(ckpt["model"]["pi_z"])
+    norm = ibol.ObsNormalizer(ckpt["model"]["obs_norm"]["mean"], ckpt["model"]["obs_norm"]["std"])
+    obs, z = torch.randn(5, 29) * 3, torch.randn(5, 2)
+    with torch.no_grad():
+        assert torch.allclose(policy(obs, z), -1 + 2 * pi_z.mode(norm(obs), z), atol=1e-6)
     proc = run("ibol.py", "--env", "HalfCheetah", "--linearizer", lin, "--epochs", "2", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "is a linearizer for 'Ant', not for 'HalfCheetah'" in proc.stderr
     assert "Traceback" not in proc.stderr
