@@ -8,6 +8,8 @@
   python ablation.py xyo         # appendix I.2, figure 7: DIAYN-, VALOR-, DADS-XYO on the Ant linearizer
   python ablation.py init        # SPEC 8c: IBOL with PyTorch's or the authors' init, u shared or per pair
   python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
+  python ablation.py downstream  # appendix I.5: the meta-controller on every task with each method's skills
+                                 # (those of the compare grids' runs), the goal space and random z
 
 Each grid expands into runs of ibol.py, baselines/*.py or linearizer_sac.py with the flags of the paper's
 figure, written to OUT/NAME (default runs/ablation/GRID/NAME). Runs go to --workers local processes (one
@@ -36,6 +38,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -55,6 +58,7 @@ class Run:
     group: str = ""  # compare: the method; coverage: the reward and l
     resume: bool = False  # continue from run_dir/checkpoint.pt (with the args saved in it)
     cost: float = 1.0  # relative seconds per epoch: the local runner starts the costliest runs first
+    needs: Optional[str] = None  # a file the run reads that another grid makes (downstream: the skills)
 
     def command(self, run_dir: str, threads: int, extra=()) -> list[str]:
         if self.resume:
@@ -177,9 +181,37 @@ def coverage_grid(seeds, epochs=None, env="Ant"):
     return runs
 
 
+DOWNSTREAM_TASKS = {"AntGoal": "Ant", "AntMultiGoals": "Ant", "CheetahGoal": "HalfCheetah"}  # downstream.TASKS
+
+
+def downstream_grid(seeds, epochs=None, skills_from="runs/ablation"):
+    """Appendix I.5: every task x {IBOL, DIAYN-L, VALOR-L, DADS-L, goal space, random z} x seeds, at
+    downstream.py's default budget, one worker each. Seed s runs on the skills of the compare grid's seed-s
+    run of the task's env (SKILLS_FROM/compare_ENV/ENV_METHOD_sS/skill_policy.pt2); `random` draws z for
+    IBOL's skills. Runs whose skills do not exist yet are left out (the caller says which)."""
+    runs = []
+    for seed in seeds:
+        for task, env in DOWNSTREAM_TASKS.items():
+            for m in (*METHODS, "goal", "random"):
+                method = "IBOL" if m == "random" else m
+                skills = os.path.join(skills_from, f"compare_{env}", f"{env.lower()}_{method.lower()}_s{seed}",
+                                      "skill_policy.pt2")
+                args = ["--task", task, "--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1",
+                        "--seed", str(seed), *([] if m == "goal" else ["--skills", skills]),
+                        *(["--controller", m] if m in ("goal", "random") else [])]
+                col = {"goal": "goal space", "random": "random z (IBOL's skills)"}.get(m, m if m == "IBOL" else f"{m}-L")
+                runs.append(Run(f"{task.lower()}_{m.lower()}_s{seed}", "downstream.py", args,
+                                epochs or DOWNSTREAM_EPOCHS, group=col, row=task, col=col,
+                                needs=None if m == "goal" else skills))
+    return runs
+
+
+DOWNSTREAM_EPOCHS = 1000  # downstream.py's small default
+
+
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
          "xyo": (xyo_grid, (1,)),
-         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4))}
+         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)), "downstream": (downstream_grid, (1, 2))}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -537,8 +569,61 @@ def compose_coverage(runs, out: str, path: str):
     return path
 
 
+def compose_downstream(runs, out: str, path: str):
+    """Appendix I.5: the return of each controller against env steps, one panel per task (mean over seeds,
+    shaded min-max), and a table of the smoothed return and final distance (mean ± std over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r.row for r in runs))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    rows, drawn = [], False
+    for ax, task in zip(axes[0], tasks):
+        for i, col in enumerate(dict.fromkeys(r.col for r in runs if r.row == task)):
+            mine = [r for r in runs if r.row == task and r.col == col]
+            curves = [c for c in (load_curve(os.path.join(out, r.name)) for r in mine) if c]
+            n = min((len(c) for c in curves), default=0)
+            if n:
+                drawn = True
+                x = np.array([p["env_steps"] for p in curves[0][:n]]) / 1e6
+                y = np.array([[p["return"] for p in c[:n]] for c in curves])
+                ax.plot(x, y.mean(0), "-", color=f"C{i % 10}", label=f"{col} ({len(curves)} seeds)")
+                ax.fill_between(x, y.min(0), y.max(0), color=f"C{i % 10}", alpha=0.2)
+            done = []
+            for r in mine:
+                try:
+                    with open(os.path.join(out, r.name, "metrics.json")) as f:
+                        done.append(json.load(f))
+                except (OSError, ValueError):
+                    pass
+            if done:
+                ret = np.array([d["smoothed_return"] for d in done])
+                dist = np.array([d["smoothed_final_distance"] for d in done])
+                rows.append(f"| {task} | {col} | {ret.mean():.2f} ± {ret.std():.2f} | "
+                            f"{dist.mean():.2f} ± {dist.std():.2f} | {len(done)} | {done[0]['smooth_epochs']} |")
+        ax.set(title=task, xlabel="env steps (millions)", ylabel="mean return per epoch")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    if not drawn:
+        plt.close(fig)
+        return None
+    fig.suptitle("appendix I.5: meta-controller returns (mean over seeds, shaded min-max)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    with open(path.replace(".png", ".md"), "w") as f:
+        f.write("| task | controller | smoothed return | final distance | seeds | epochs averaged |\n"
+                "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
+    return path
+
+
 def compose(grid: str, runs, out: str):
     prefix = os.path.join(out, grid)
+    if grid == "downstream":
+        return compose_downstream(runs, out, f"{prefix}_curves.png")
     if grid == "ibol":
         return compose_traces(runs, out, "IBOL on PointEnv (appendix J, figure 8)", f"{prefix}_traces.png")
     if grid == "baselines":
@@ -594,6 +679,8 @@ def main(argv=None):
                         "its shipped linearizer (xyo's default: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
                    help=f"compare and xyo: a subset of {' '.join(METHODS)}")
+    p.add_argument("--skills-from", default=os.path.join("runs", "ablation"), metavar="DIR",
+                   help="downstream: the folder holding the compare grids' outputs (compare_Ant, compare_HalfCheetah)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -623,8 +710,14 @@ def main(argv=None):
         refuse("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     make, default_seeds = GRIDS[a.grid]
     runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo")
-            else make(a.seeds or default_seeds, a.epochs))
+            else make(a.seeds or default_seeds, a.epochs, skills_from=os.path.abspath(a.skills_from))
+            if a.grid == "downstream" else make(a.seeds or default_seeds, a.epochs))
     out = a.out or os.path.join("runs", "ablation", a.grid if env == "PointEnv" else f"{a.grid}_{env}")
+    missing = [r for r in runs if r.needs and not os.path.isfile(r.needs)]
+    if missing:  # downstream: skills of a compare grid that has not run (its runs write skill_policy.pt2)
+        print(f"{a.grid}: left out {len(missing)} runs whose skills are missing (run `ablation.py compare --env "
+              f"ENV` first): {', '.join(r.name for r in missing)}", flush=True)
+        runs = [r for r in runs if r not in missing]
     if a.dry_run:
         for r in runs:
             print(" ".join(["python", *r.command(os.path.join(out, r.name), a.threads, a.extra.split())]))

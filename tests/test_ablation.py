@@ -216,3 +216,36 @@ def test_the_xyo_grid_is_figure_7():
     assert [r.col for r in runs] == ["DIAYN-XYO", "VALOR-XYO", "DADS-XYO"]
     assert all(r.args[-1] == "--xyo" and "checkpoints/ant_linearizer.pt2" in r.args for r in runs)
     assert [r.name for r in runs] == ["ant_diayn_xyo_s1", "ant_valor_xyo_s1", "ant_dads_xyo_s1"]
+
+
+def test_downstream_grid_pairs_each_seed_with_that_seeds_skills_and_composes_curves(tmp_path):
+    runs = ablation.downstream_grid((1, 2), epochs=20, skills_from=str(tmp_path / "skills"))
+    assert len(runs) == 2 * 3 * 6 and {r.epochs for r in runs} == {20}
+    ibol = next(r for r in runs if r.name == "cheetahgoal_ibol_s2")
+    assert ibol.needs == str(tmp_path / "skills" / "compare_HalfCheetah" / "halfcheetah_ibol_s2" / "skill_policy.pt2")
+    assert ibol.args[ibol.args.index("--skills") + 1] == ibol.needs
+    assert ibol.args[ibol.args.index("--linearizer") + 1] == "checkpoints/halfcheetah_linearizer.pt2"
+    goal = next(r for r in runs if r.name == "antgoal_goal_s1")
+    assert goal.needs is None and "--skills" not in goal.args and goal.args[-2:] == ["--controller", "goal"]
+    rnd = next(r for r in runs if r.name == "antgoal_random_s1")
+    assert "ant_ibol_s1" in rnd.needs and rnd.args[-2:] == ["--controller", "random"]
+    for i, r in enumerate(runs):  # fabricated outputs: a rising return per controller
+        d = tmp_path / "out" / r.name
+        d.mkdir(parents=True)
+        with open(d / "curve.jsonl", "w") as f:
+            for e in (10, 20):
+                f.write(json.dumps({"epoch": e, "env_steps": e * 2000, "return": -50 + e + i % 6,
+                                    "final_distance": 50 - e}) + "\n")
+        (d / "metrics.json").write_text(json.dumps({"epoch": 20, "smoothed_return": -40.0 + i % 6 + r.args.count("2"),
+                                                    "smoothed_final_distance": 30.0, "smooth_epochs": 20}))
+    path = ablation.compose_downstream(runs, str(tmp_path / "out"), str(tmp_path / "down.png"))
+    assert path and os.path.getsize(path) > 10_000
+    table = (tmp_path / "down.md").read_text().splitlines()
+    assert len(table) == 2 + 3 * 6 and "| AntGoal | IBOL | " in table[2] and "| 2 | 20 |" in table[2]
+    assert ablation.compose_downstream(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
+
+
+def test_downstream_grid_leaves_out_runs_whose_skills_are_missing(tmp_path):
+    proc = run("ablation.py", "downstream", "--seeds", "1", "--skills-from", "nowhere", "--dry-run", cwd=tmp_path)
+    assert "left out 15 runs whose skills are missing" in proc.stdout
+    assert [line.split()[3] for line in proc.stdout.splitlines()[1:]] == ["AntGoal", "AntMultiGoals", "CheetahGoal"]
