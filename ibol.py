@@ -149,6 +149,9 @@ class Args:
     """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
     resume: Optional[str] = None
     """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
+    export_skills: bool = False
+    """with --resume on a linearizer run: only write its skill_policy.pt2 (downstream.py's input) from that
+    checkpoint, then exit"""
 
 
 # Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes.
@@ -567,6 +570,9 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
     ckpt, args_path = None, args.resume
+    export_only = args.export_skills
+    if export_only and not args.resume:
+        fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if args.resume:  # the saved args, with --epochs as the only change
         try:  # checkpoints from before --init and --marginal-u continue as they were trained
             ckpt, args = pointenv.resume_args(Args, args_path, "ibol", args.epochs,
@@ -614,6 +620,12 @@ def main(args: Args):
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
                  f"{str(e).splitlines()[0][:200]}")
+        if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
+            env.close()
+            if not args.linearizer:
+                fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
+            print(f"wrote {export_skill_policy(args, env, nets['pi_z'], nets['obs_norm'], low, high, start, run_dir)}")
+            return run_dir
         if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
             fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 

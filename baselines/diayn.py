@@ -122,6 +122,9 @@ class Args:
     resume: Optional[str] = None
     """continue the run of this checkpoint.pt (replay buffer included) with its saved args (only --epochs
     may change); bit-exact with the uninterrupted run"""
+    export_skills: bool = False
+    """with --resume on a linearizer run: only write its skill_policy.pt2 (downstream.py's input) from that
+    checkpoint, then exit"""
 
 
 _MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-4, hidden=64, alpha=1e-2, obs_norm="ema")
@@ -361,6 +364,9 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 # ----------------------------------------------------------------------------------------------------
 def main(args: Args):
     ckpt, ckpt_in = None, args.resume
+    export_only = args.export_skills
+    if export_only and not args.resume:
+        fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
             ckpt, args = pointenv.resume_args(Args, ckpt_in, "diayn", args.epochs)
@@ -432,6 +438,12 @@ def main(args: Args):
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
                  f"{str(e).splitlines()[0][:200]}")
+        if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
+            env.close()
+            if not args.linearizer:
+                fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
+            print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, start, run_dir)}")
+            return run_dir
         if start >= args.epochs:
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)

@@ -240,3 +240,7 @@ def test_l_variant_on_the_tiny_linearizer(tiny_linearizer, tmp_path, script, ext
     with torch.no_grad():
         want = -1 + 2 * pi.mode(mod.views(args, env, norm, obs)[0], z)  # to_action onto the goal box [-1, 1]
         assert torch.allclose(policy(obs, z), want, atol=1e-6)
+    written = (r / "skill_policy.pt2").read_bytes()  # --export-skills rewrites it from the checkpoint alone
+    (r / "skill_policy.pt2").unlink()
+    run(f"baselines/{script}.py", "--resume", "r/checkpoint.pt", "--export-skills", cwd=tmp_path)
+    assert (r / "skill_policy.pt2").read_bytes() == written

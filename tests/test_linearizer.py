@@ -193,6 +193,10 @@ def test_ibol_on_the_tiny_linearizer(tiny_linearizer, tmp_path):
     obs, z = torch.randn(5, 29) * 3, torch.randn(5, 2)
     with torch.no_grad():
         assert torch.allclose(policy(obs, z), -1 + 2 * pi_z.mode(norm(obs), z), atol=1e-6)
+    written = (r / "skill_policy.pt2").read_bytes()  # --export-skills rewrites it from the checkpoint alone
+    (r / "skill_policy.pt2").unlink()
+    run("ibol.py", "--resume", "r/checkpoint.pt", "--export-skills", cwd=tmp_path)
+    assert (r / "skill_policy.pt2").read_bytes() == written
     proc = run("ibol.py", "--env", "HalfCheetah", "--linearizer", lin, "--epochs", "2", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "is a linearizer for 'Ant', not for 'HalfCheetah'" in proc.stderr
     assert "Traceback" not in proc.stderr
