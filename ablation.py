@@ -199,7 +199,7 @@ def downstream_grid(seeds, epochs=None, skills_from="runs/ablation"):
                 args = ["--task", task, "--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1",
                         "--seed", str(seed), *([] if m == "goal" else ["--skills", skills]),
                         *(["--controller", m] if m in ("goal", "random") else [])]
-                col = {"goal": "goal space", "random": "random z (IBOL's skills)"}.get(m, m if m == "IBOL" else f"{m}-L")
+                col = {"goal": "goal space", "random": "random z (IBOL's skills)", "IBOL": "IBOL"}.get(m, f"{m}-L")
                 runs.append(Run(f"{task.lower()}_{m.lower()}_s{seed}", "downstream.py", args,
                                 epochs or DOWNSTREAM_EPOCHS, group=col, row=task, col=col,
                                 needs=None if m == "goal" else skills))
@@ -211,7 +211,8 @@ DOWNSTREAM_EPOCHS = 1000  # downstream.py's small default
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
          "xyo": (xyo_grid, (1,)),
-         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)), "downstream": (downstream_grid, (1, 2))}
+         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)),
+         "downstream": (downstream_grid, (1, 2))}
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -444,8 +445,8 @@ def compose_curves(runs, out: str, path: str):
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("learning curves: low-bias I (B = 8, fixed ranges), mean over seeds, shaded min-max; "
-                 "dotted: chance (z permuted)", fontsize=9)
+    fig.suptitle("learning curves: low-bias I (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), mean over "
+                 "seeds, shaded min-max; dotted: chance (z permuted)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -457,9 +458,9 @@ def compose_curves(runs, out: str, path: str):
                  for m in methods]
         lines.append(f"| {epoch} | {steps} | " + " | ".join(cells) + " |")
     with open(path.replace(".png", ".md"), "w") as f:
-        f.write("Learning curves: low-bias I(Z;S_T) (B = 8, fixed ranges), mean ± std over seeds, chance "
-                "(z permuted) in brackets, then the mean training wall-clock in minutes (evaluations "
-                "excluded).\n\n" + "\n".join(lines) + "\n")
+        f.write("Learning curves: low-bias I(Z;S_T) (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), "
+                "mean ± std over seeds, chance (z permuted) in brackets, then the mean training wall-clock in "
+                "minutes (evaluations excluded).\n\n" + "\n".join(lines) + "\n")
     return path
 
 

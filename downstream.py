@@ -203,7 +203,8 @@ class TaskEnv(gym.Env):
         self.t += 1
         reward, goal = self.task.step(self.t, obs[None, self.task.loc_dims], self.goal[None], self.np_random)
         self.goal = goal[0]
-        return np.concatenate([obs, self.goal]), float(reward[0]), terminated, truncated, {**info, "env_reward": env_reward}
+        info = {**info, "env_reward": env_reward}
+        return np.concatenate([obs, self.goal]), float(reward[0]), terminated, truncated, info
 
     def close(self):
         self.env.close()
@@ -247,7 +248,8 @@ def q_loss(args: Args, nets: dict, batch: dict) -> torch.Tensor:
     o, a, r, o2, d = batch["obs"], batch["act"], batch["rew"], batch["next_obs"], batch["done"]
     with torch.no_grad():
         a2, logp2 = nets["pi"](o2)
-        y = r + args.gamma * (1 - d) * (torch.min(nets["q1_targ"](o2, a2), nets["q2_targ"](o2, a2)) - args.alpha * logp2)
+        q_next = torch.min(nets["q1_targ"](o2, a2), nets["q2_targ"](o2, a2)) - args.alpha * logp2
+        y = r + args.gamma * (1 - d) * q_next
     return F.mse_loss(nets["q1"](o, a), y) + F.mse_loss(nets["q2"](o, a), y)
 
 

@@ -129,7 +129,8 @@ def test_runs_when_copied_alone(tiny_linearizer, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--task", "CheetahImitation"], "unknown task 'CheetahImitation'"),
     (["--controller", "nope"], "unknown controller 'nope'"),
-    (["--task", "CheetahGoal", "--skills", "SKILLS", "--linearizer", "LIN"], "is a skill policy for 'Ant', not for 'HalfCheetah'"),
+    (["--task", "CheetahGoal", "--skills", "SKILLS", "--linearizer", "LIN"],
+     "is a skill policy for 'Ant', not for 'HalfCheetah'"),
     (["--skills", "SKILLS"], "was trained on the linearizer"),  # the shipped Ant linearizer, not the tiny one
     (["--skills", "LIN", "--linearizer", "LIN"], "is not a skill policy"),
     (["--skills", "missing.pt2"], "is not a skill policy (no such file)"),
