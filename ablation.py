@@ -227,7 +227,9 @@ def checkpoint_epoch(run_dir: str):
     try:
         import torch
 
-        return int(torch.load(os.path.join(run_dir, "checkpoint.pt"), map_location="cpu", weights_only=True)["epoch"])
+        # mmap: only the pages holding "epoch" are read, not a linearizer's 280 MB replay buffer
+        return int(torch.load(os.path.join(run_dir, "checkpoint.pt"), map_location="cpu", weights_only=True,
+                              mmap=True)["epoch"])
     except Exception:
         return None
 
