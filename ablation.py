@@ -436,7 +436,8 @@ def compose_curves(runs, out: str, path: str):
                                                                          chance[j], minutes[j])
         for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
             x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
-            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{method} ({len(curves)} seeds)")
+            label = next(r.col or r.group for r in runs if r.group == method)  # DIAYN-L on a linearizer
+            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label} ({len(curves)} seeds)")
             ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
             ax.plot(x, chance, ":", color=color)
     if not drawn:
@@ -487,14 +488,15 @@ def compose_compare(runs, out: str, path_prefix: str):
     own = {r.name: load_run(os.path.join(out, r.name))[1] for r in done}  # each run's own metrics.json
     extra = [("1 m cells", lambda m: m.get("visited_cells_1m")),
              ("external return", lambda m: m.get("external_return", {}).get("mean"))]
+    digits = [3] * len(keys) + [0, 1]  # nats to 3 decimals, cells whole, returns to 1 decimal
     lines = ["| method | seeds | " + " | ".join(k[0] for k in keys + extra) + " |",
              "|---|---|" + "---|" * (len(keys) + len(extra))]
-    for method in dict.fromkeys(r.group for r in done):
-        rs = [results[r.name] for r in done if r.group == method]
+    for method in dict.fromkeys(r.col for r in done):  # the column name: DIAYN-L on a linearizer
+        rs = [results[r.name] for r in done if r.col == method]
         columns = [np.array([get(x, part, key) for x in rs], dtype=float) for _, part, key in keys]
-        columns += [np.array([f(own[r.name]) for r in done if r.group == method], dtype=float) for _, f in extra]
-        cells = [("n/a" if np.isnan(v).any() else f"{v.mean():.3f} ± {v.std():.3f}" if len(v) > 1 else f"{v[0]:.3f}")
-                 for v in columns]
+        columns += [np.array([f(own[r.name]) for r in done if r.col == method], dtype=float) for _, f in extra]
+        cells = [("n/a" if np.isnan(v).any() else f"{v.mean():.{d}f} ± {v.std():.{d}f}" if len(v) > 1
+                  else f"{v[0]:.{d}f}") for v, d in zip(columns, digits)]
         lines.append(f"| {method} | {len(rs)} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     with open(f"{path_prefix}_table.md", "w") as f:
@@ -517,8 +519,8 @@ def compose_returns(runs, out: str, path: str):
     first = {}
     for r in runs:
         loaded = load_run(os.path.join(out, r.name))
-        if r.group not in first and loaded is not None and "external_return" in loaded[0]:
-            first[r.group] = (r.name, loaded[0])
+        if r.col not in first and loaded is not None and "external_return" in loaded[0]:
+            first[r.col] = (r.name, loaded[0])
     if not first:
         return None
     pooled = np.concatenate([smp["external_return"] for _, smp in first.values()])

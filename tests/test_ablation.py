@@ -203,7 +203,7 @@ def test_one_epoch_compare_on_the_shipped_ant_linearizer(tmp_path):
                "--out", "g", "--extra", "--num-trajectories 2 --eval-trajectories 16", cwd=tmp_path)
     assert "4 to run" in proc.stdout and "FAILED" not in proc.stdout
     table = (tmp_path / "g" / "compare_table.md").read_text()
-    for method in ("IBOL", "DIAYN", "VALOR", "DADS"):
+    for method in ("IBOL", "DIAYN-L", "VALOR-L", "DADS-L"):  # the '-L' names on a linearizer
         assert f"| {method} | 1 |" in table
     for f in ("compare_vs_bins.png", "compare_returns.png", "compare_traces.png", "compare_curves.png"):
         assert (tmp_path / "g" / f).stat().st_size > 10_000, f
