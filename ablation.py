@@ -436,8 +436,8 @@ def compose_curves(runs, out: str, path: str):
                                                                          chance[j], minutes[j])
         for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
             x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
-            label = next(r.col or r.group for r in runs if r.group == method)  # DIAYN-L on a linearizer
-            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label} ({len(curves)} seeds)")
+            name = next(r.col or r.group for r in runs if r.group == method)  # DIAYN-L on a linearizer
+            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{name} ({len(curves)} seeds)")
             ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
             ax.plot(x, chance, ":", color=color)
     if not drawn:
@@ -454,7 +454,8 @@ def compose_curves(runs, out: str, path: str):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     methods = list(dict.fromkeys(m for row in table.values() for m in row))
-    lines = ["| epoch | env steps | " + " | ".join(f"{m}: low-bias I (chance), train min" for m in methods) + " |",
+    label = {r.group: r.col or r.group for r in runs}  # DIAYN-L on a linearizer
+    lines = ["| epoch | env steps | " + " | ".join(f"{label[m]}: low-bias I (chance), train min" for m in methods) + " |",
              "|---|---|" + "---|" * len(methods)]
     for (epoch, steps), row in sorted(table.items(), key=lambda kv: kv[0][0]):
         cells = [f"{row[m][0]:.3f} ± {row[m][1]:.3f} ({row[m][2]:.3f}), {row[m][3]:.1f}" if m in row else ""

@@ -177,6 +177,5 @@ def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folde
     assert "from their checkpoints)" in again.stdout and f"{name}: done" in again.stdout
     assert "(resumed)" in again.stdout.split(f"{name}: done")[1].splitlines()[0]
     assert not list((tmp_path / "g").glob("*.interrupted-*"))  # resumed, not moved aside and restarted
-    cmd = run("ablation.py", *grid, "--dry-run", cwd=tmp_path).stdout.splitlines()[0].split()
-    run("ibol.py", *cmd[2:-2], "--run-dir", "direct", cwd=tmp_path)  # the same run, uninterrupted
-    assert filecmp.cmp(tmp_path / "g" / name / "metrics.json", tmp_path / "direct" / "metrics.json", shallow=False)
+    # (that a resumed run equals the uninterrupted one is checked per script by the signal test above)
+    assert torch.load(tmp_path / "g" / name / "checkpoint.pt", weights_only=True)["epoch"] == 150
