@@ -341,9 +341,8 @@ def main(args: Args):
     env, skills, dim = load_inputs(args)  # refused before any run directory exists
     task = GoalTask(args.task)
     if ckpt is None:
-        method = "goal" if args.controller == "goal" else args.controller
         run_dir = args.run_dir or os.path.join(
-            "runs", f"{args.task}__{args.exp_name}__{method}__{args.seed}__{int(time.time())}")
+            "runs", f"{args.task}__{args.exp_name}__{args.controller}__{args.seed}__{int(time.time())}")
         if os.path.exists(run_dir):
             env.close()
             fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")

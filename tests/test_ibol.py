@@ -175,10 +175,9 @@ def test_same_seed_same_numbers_and_resume_is_exact(tmp_path):
     ma, mc = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in "ac")
     assert ma["epoch"] == 4
     assert mc == ma  # the same seed in other processes, and resuming, reproduce the uninterrupted run exactly
-    for d in "c":
-        with np.load(tmp_path / "a" / "eval_samples.npz") as fa, np.load(tmp_path / d / "eval_samples.npz") as fb:
-            for k in fa.files:
-                np.testing.assert_array_equal(fa[k], fb[k])
+    with np.load(tmp_path / "a" / "eval_samples.npz") as fa, np.load(tmp_path / "c" / "eval_samples.npz") as fb:
+        for k in fa.files:
+            np.testing.assert_array_equal(fa[k], fb[k])
     ka = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)["model"]
     kc = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=True)["model"]
     for net in ka:
