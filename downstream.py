@@ -16,7 +16,8 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               rewards over the meta step ([code] ChildPolicyEnv, dcp_multi_step)
   controller  SAC ([code] iod_sac): tanh-Gaussian policy 2 x 512 (tanh) and twin Q 2 x 512 (ReLU), lr 3e-4,
               gamma 0.99, tau 5e-3, the entropy coefficient fixed at 0.01; no replay buffer: each epoch
-              samples --trajectories (10) episodes, then --grad-steps (4) updates on that whole batch.
+              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch (the authors'
+              4 with --paper; 16 by default, which learns in fewer epochs: README, "Downstream tasks").
 
 --controller skills (the default) runs the meta-controller on the skill policy; the two references a reader
 needs to judge the skills: `goal` (the same meta-controller acting directly in the linearizer's goal space,
@@ -82,7 +83,7 @@ class Args:
     linearizer: Optional[str] = None
     """the linearizer the skills were trained on (default: the shipped one of the task's env)"""
     paper: bool = False
-    """the authors' 5001 epochs and a smoothing window of 500"""
+    """the authors' 5001 epochs, 4 updates per epoch and a smoothing window of 500"""
     exp_name: str = "downstream"
     seed: int = 1
     threads: int = 1
@@ -92,8 +93,8 @@ class Args:
     """epochs (default 1000; 5001 with --paper)"""
     trajectories: int = 10
     """episodes per epoch (appendix I.4: 10)"""
-    grad_steps: int = 4
-    """full-batch updates per epoch (appendix I.4: 4)"""
+    grad_steps: Optional[int] = None
+    """full-batch updates per epoch (default 16; the authors' 4 with --paper)"""
     hidden: int = 512
     lr: float = 3e-4
     alpha: float = 0.01
@@ -122,8 +123,9 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown task {args.task!r}; known: {', '.join(TASKS)} (CheetahImitation's data is not published)")
     if args.controller not in CONTROLLERS:
         fail(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
-    args.epochs = args.epochs or (5001 if args.paper else 1000)
-    args.smooth = args.smooth or (500 if args.paper else 100)
+    for k, small, paper in (("epochs", 1000, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4)):
+        if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
+            setattr(args, k, paper if args.paper else small)
     bad = pointenv.nonfinite_fields(args)
     if bad:
         fail(f"{', '.join(bad)} must be finite")

@@ -106,8 +106,8 @@ def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_
     assert m["epoch"] == 3 and m["env_steps"] == 3 * 2 * 200 and m["smooth_epochs"] == 3
     assert m["smoothed_return"] == pytest.approx(-4 * m["smoothed_final_distance"])
     ckpt = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
-    for opt in ("pi", "q"):  # 3 epochs x 4 full-batch steps of each optimizer
-        assert {int(s["step"]) for s in ckpt["optimizer"][opt]["state"].values()} == {12}
+    for opt in ("pi", "q"):  # 3 epochs x 16 full-batch steps (the small preset) of each optimizer
+        assert {int(s["step"]) for s in ckpt["optimizer"][opt]["state"].values()} == {48}
     assert len((tmp_path / "a" / "curve.jsonl").read_text().splitlines()) == 3
     run("downstream.py", *tiny, "--epochs", "2", "--run-dir", "b", cwd=tmp_path)
     run("downstream.py", "--resume", "b/checkpoint.pt", "--epochs", "3", cwd=tmp_path)
@@ -135,6 +135,8 @@ def test_runs_when_copied_alone(tiny_linearizer, tmp_path):
     (["--skills", "LIN", "--linearizer", "LIN"], "is not a skill policy"),
     (["--skills", "missing.pt2"], "is not a skill policy (no such file)"),
     (["--lr", "nan"], "--lr must be finite"),
+    (["--epochs", "0"], "--epochs must be >= 1, got 0"),  # not silently the preset
+    (["--grad-steps", "0"], "--grad-steps must be >= 1, got 0"),
 ])
 def test_bad_input_is_one_line_and_no_run_directory(tiny_linearizer, tiny_skills, tmp_path, monkeypatch, capsys,
                                                     args, message):
