@@ -206,7 +206,7 @@ def downstream_grid(seeds, epochs=None, skills_from="runs/ablation"):
     return runs
 
 
-DOWNSTREAM_EPOCHS = 1000  # downstream.py's small default
+DOWNSTREAM_EPOCHS = 500  # downstream.py's small default
 
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),

@@ -15,9 +15,10 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               per 200-step episode), 5 on the others (4 meta steps); the meta reward is the sum of the task
               rewards over the meta step ([code] ChildPolicyEnv, dcp_multi_step)
   controller  SAC ([code] iod_sac): tanh-Gaussian policy 2 x 512 (tanh) and twin Q 2 x 512 (ReLU), lr 3e-4,
-              gamma 0.99, tau 5e-3, the entropy coefficient fixed at 0.01; no replay buffer: each epoch
-              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch (the authors'
-              4 with --paper; 16 by default, which learns in fewer epochs: README, "Downstream tasks").
+              gamma 0.99, tau 5e-3, the entropy coefficient fixed (--alpha); no replay buffer: each epoch
+              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. --paper
+              takes the authors' alpha 0.01, 4 updates and 5001 epochs; the small default 0.1, 16 and 500
+              (measured: at 0.01 the policy saturates at a corner of [-2, 2]^d; README, "Downstream tasks").
 
 --controller skills (the default) runs the meta-controller on the skill policy; the two references a reader
 needs to judge the skills: `goal` (the same meta-controller acting directly in the linearizer's goal space,
@@ -83,22 +84,22 @@ class Args:
     linearizer: Optional[str] = None
     """the linearizer the skills were trained on (default: the shipped one of the task's env)"""
     paper: bool = False
-    """the authors' 5001 epochs, 4 updates per epoch and a smoothing window of 500"""
+    """the authors' 5001 epochs, 4 updates per epoch, alpha 0.01 and a smoothing window of 500"""
     exp_name: str = "downstream"
     seed: int = 1
     threads: int = 1
     workers: int = 2
     """worker processes stepping MuJoCo"""
     epochs: Optional[int] = None
-    """epochs (default 1000; 5001 with --paper)"""
+    """epochs (default 500; 5001 with --paper)"""
     trajectories: int = 10
     """episodes per epoch (appendix I.4: 10)"""
     grad_steps: Optional[int] = None
     """full-batch updates per epoch (default 16; the authors' 4 with --paper)"""
     hidden: int = 512
     lr: float = 3e-4
-    alpha: float = 0.01
-    """the fixed entropy coefficient (appendix I.4)"""
+    alpha: Optional[float] = None
+    """the fixed entropy coefficient (default 0.1; the authors' 0.01 with --paper)"""
     gamma: float = 0.99
     tau: float = 5e-3
     smooth: Optional[int] = None
@@ -123,7 +124,7 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown task {args.task!r}; known: {', '.join(TASKS)} (CheetahImitation's data is not published)")
     if args.controller not in CONTROLLERS:
         fail(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
-    for k, small, paper in (("epochs", 1000, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4)):
+    for k, small, paper in (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01)):
         if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
             setattr(args, k, paper if args.paper else small)
     bad = pointenv.nonfinite_fields(args)

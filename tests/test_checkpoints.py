@@ -1,5 +1,5 @@
-"""The shipped linearizers (checkpoints/): small, loadable through pointenv.py alone, and they move the agent
-the way their goal says."""
+"""The shipped linearizers and IBOL skill policies (checkpoints/): small, loadable through pointenv.py alone,
+and they move the agent the way their goal (or skill) says."""
 
 import shutil
 import subprocess
@@ -73,3 +73,41 @@ def test_the_external_return_is_the_sum_of_the_env_rewards_stepped_by_hand():
                 obs, total = obs.astype(np.float32), total + r
             assert summed[k][i] == pytest.approx(total, abs=1e-9), (i, k)
         env.close()
+
+SKILLS = {"Ant": "ant_ibol_skill_policy.pt2", "HalfCheetah": "halfcheetah_ibol_skill_policy.pt2"}
+
+# The shipped IBOL skill policies (downstream.py's defaults), in a folder with pointenv.py and the two files only.
+SKILL_PROBE = """
+import sys, numpy as np, torch, pointenv
+
+if __name__ == "__main__":
+    skills, meta = pointenv.load_skill_policy(sys.argv[2], sys.argv[1], sys.argv[3])  # checked against the linearizer
+    assert "ibol" not in sys.modules and "downstream" not in sys.modules
+    batch = pointenv.LinearizedBatch(sys.argv[1], sys.argv[3], seed=0, workers=1)
+    angle = np.arange(8) * np.pi / 4
+    z = torch.as_tensor(np.stack([np.cos(angle), np.sin(angle)], 1) * 1.5, dtype=torch.float32)  # 8 directions
+    obs = batch.reset(8)
+    for _ in range(batch.horizon):  # one episode, each skill held throughout
+        with torch.no_grad():
+            g = skills(torch.as_tensor(obs, dtype=torch.float32), z).numpy()
+        obs = batch.step(g)
+    batch.close()
+    loc = obs[:, list(pointenv.MUJOCO[sys.argv[1]]["loc_dims"])]
+    spread = np.linalg.norm(loc[:, None] - loc[None], axis=-1).max()
+    print(meta["env"], meta["method"], meta["dim_z"], round(float(spread), 2))
+"""
+
+
+@pytest.mark.parametrize("env", list(SKILLS))
+def test_shipped_skill_policy_loads_without_its_script_and_its_skills_go_apart(tmp_path, env):
+    for f in (SKILLS[env], SHIPPED[env]):
+        assert (REPO / "checkpoints" / f).stat().st_size < 2_000_000
+        shutil.copy(REPO / "checkpoints" / f, tmp_path / f)
+    shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
+    (tmp_path / "probe.py").write_text(SKILL_PROBE)
+    proc = subprocess.run([sys.executable, "probe.py", env, SKILLS[env], SHIPPED[env]], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    name, method, dim_z, spread = proc.stdout.split()
+    assert (name, method, dim_z) == (env, "IBOL", "2")
+    assert float(spread) > 10.0, spread  # 8 skills end more than 10 m apart after one 200-step episode
