@@ -16,9 +16,12 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               rewards over the meta step ([code] ChildPolicyEnv, dcp_multi_step)
   controller  SAC ([code] iod_sac): tanh-Gaussian policy 2 x 512 (tanh) and twin Q 2 x 512 (ReLU), lr 3e-4,
               gamma 0.99, tau 5e-3, the entropy coefficient fixed (--alpha); no replay buffer: each epoch
-              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. --paper
-              takes the authors' alpha 0.01, 4 updates and 5001 epochs; the small default 0.1, 16 and 500
-              (measured: at 0.01 the policy saturates at a corner of [-2, 2]^d; README, "Downstream tasks").
+              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. That is
+              --paper: the authors' alpha 0.01, 4 updates, 5001 epochs. The small default departs from it
+              (README, "Downstream tasks", has the runs that show why): alpha 0.1, 16 updates an epoch on
+              minibatches of 256 from the last 1000 meta transitions (a small replay buffer), 500 epochs.
+              Without the buffer, the critic only ever sees this epoch's actions, the policy runs into a
+              corner of [-2, 2]^d for every goal, and the critic's values elsewhere are never corrected.
 
 --controller skills (the default) runs the meta-controller on the skill policy; the two references a reader
 needs to judge the skills: `goal` (the same meta-controller acting directly in the linearizer's goal space,
@@ -96,6 +99,11 @@ class Args:
     """episodes per epoch (appendix I.4: 10)"""
     grad_steps: Optional[int] = None
     """full-batch updates per epoch (default 16; the authors' 4 with --paper)"""
+    buffer: Optional[int] = None
+    """meta transitions kept from past epochs for the updates, FIFO (default 1000 (small); 0 with --paper:
+    the authors' none, each update then on this epoch's batch only)"""
+    minibatch: Optional[int] = None
+    """meta transitions per update drawn from the buffer (default 256; 0: the whole buffer or batch)"""
     hidden: int = 512
     lr: float = 3e-4
     alpha: Optional[float] = None
@@ -124,7 +132,8 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown task {args.task!r}; known: {', '.join(TASKS)} (CheetahImitation's data is not published)")
     if args.controller not in CONTROLLERS:
         fail(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
-    for k, small, paper in (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01)):
+    for k, small, paper in (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01),
+                             ("buffer", 1000, 0), ("minibatch", 256, 0)):
         if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
             setattr(args, k, paper if args.paper else small)
     bad = pointenv.nonfinite_fields(args)
@@ -134,6 +143,9 @@ def resolve_args(args: Args) -> Args:
               "checkpoint_every"):
         if getattr(args, k) < 1:
             fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    for k in ("buffer", "minibatch"):
+        if getattr(args, k) < 0:
+            fail(f"--{k} must be >= 0, got {getattr(args, k)}")
     if not (args.lr > 0 and args.alpha >= 0 and 0 <= args.gamma <= 1 and 0 < args.tau <= 1):
         fail("--lr must be > 0, --alpha >= 0, --gamma in [0, 1], --tau in (0, 1]")
     env = TASKS[args.task]["env"]
@@ -367,6 +379,7 @@ def main(args: Args):
     opt_pi = torch.optim.Adam(nets["pi"].parameters(), lr=args.lr)
     opt_q = torch.optim.Adam([*nets["q1"].parameters(), *nets["q2"].parameters()], lr=args.lr)
     start, history = 0, []  # history: (epoch mean return, epoch mean final distance) of every epoch
+    buffer = None  # the last --buffer meta transitions (None until the first epoch; --buffer 0: none)
     if ckpt is not None:
         try:
             for k, net in nets.items():
@@ -377,6 +390,7 @@ def main(args: Args):
             env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
             rng.bit_generator.state = ckpt["rng"]["goals"]
             start, history = int(ckpt["epoch"]), [tuple(h) for h in ckpt["history"]]
+            buffer = ckpt["buffer"]
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             env.close()
             fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
@@ -393,7 +407,7 @@ def main(args: Args):
 
     def checkpoint(epoch):
         control.check_weights(epoch, nets)
-        atomic_save({"algo": "downstream", "args": vars(args), "epoch": epoch, "history": history,
+        atomic_save({"algo": "downstream", "args": vars(args), "epoch": epoch, "history": history, "buffer": buffer,
                      "model": {k: n.state_dict() for k, n in nets.items()},
                      "optimizer": {"pi": opt_pi.state_dict(), "q": opt_q.state_dict()},
                      "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
@@ -408,16 +422,24 @@ def main(args: Args):
         for epoch in bar:
             batch, ret, dist = collect(args, env, task, nets, skills, dim, rng)
             history.append((float(ret.mean()), float(dist.mean())))
+            if args.buffer:  # the small preset: this epoch's batch joins the last --buffer transitions
+                buffer = batch if buffer is None else {k: torch.cat([buffer[k], v])[-args.buffer:]
+                                                       for k, v in batch.items()}
+                batch = buffer
             done = epoch + 1
             info = {}
             if args.controller != "random":  # the random-z reference learns nothing
-                for _ in range(args.grad_steps):  # appendix I.4: full-batch steps, no replay buffer
-                    loss_q = q_loss(args, nets, batch)
+                for _ in range(args.grad_steps):  # --paper: full-batch steps on this epoch's batch (I.4)
+                    mb = batch
+                    if args.minibatch and args.minibatch < len(batch["obs"]):
+                        idx = torch.randint(len(batch["obs"]), (args.minibatch,))
+                        mb = {k: v[idx] for k, v in batch.items()}
+                    loss_q = q_loss(args, nets, mb)
                     control.check(done, {"losses/q": loss_q.item()})  # a non-finite loss stops the run
                     opt_q.zero_grad()
                     loss_q.backward()
                     opt_q.step()
-                    loss_pi, log_pi = pi_loss(args, nets, batch)  # on the updated critics
+                    loss_pi, log_pi = pi_loss(args, nets, mb)  # on the updated critics
                     info = {"losses/q": loss_q.item(), "losses/policy": loss_pi.item(), "losses/log_pi": log_pi.item()}
                     control.check(done, info)
                     opt_pi.zero_grad()
