@@ -275,6 +275,13 @@ def pi_loss(args: Args, nets: dict, batch: dict):
     return (args.alpha * logp - q_new).mean(), logp.mean()
 
 
+def remember(buffer: Optional[dict], batch: dict, size: int) -> dict:
+    """The replay buffer of the small preset: the last `size` meta transitions of buffer + batch (FIFO)."""
+    if buffer is None:
+        return {k: v[-size:] for k, v in batch.items()}
+    return {k: torch.cat([buffer[k], v])[-size:] for k, v in batch.items()}
+
+
 # ----------------------------------------------------------------------------------------------------
 # rollouts: task env = linearized batch + goal rule; the skill policy in between
 def meta_obs(obs: np.ndarray, goals: np.ndarray, task: GoalTask) -> torch.Tensor:
@@ -423,9 +430,7 @@ def main(args: Args):
             batch, ret, dist = collect(args, env, task, nets, skills, dim, rng)
             history.append((float(ret.mean()), float(dist.mean())))
             if args.buffer:  # the small preset: this epoch's batch joins the last --buffer transitions
-                buffer = batch if buffer is None else {k: torch.cat([buffer[k], v])[-args.buffer:]
-                                                       for k, v in batch.items()}
-                batch = buffer
+                batch = buffer = remember(buffer, batch, args.buffer)
             done = epoch + 1
             info = {}
             if args.controller != "random":  # the random-z reference learns nothing

@@ -97,6 +97,15 @@ def test_the_task_features_never_reach_the_skill_policy(task, meta_steps):
     assert np.allclose(dist, -ret / meta_steps)  # the mean paid distance
 
 
+def test_the_replay_buffer_keeps_the_last_transitions_in_order():
+    batch = lambda a, b: {"obs": torch.arange(a, b).float().view(-1, 1), "rew": torch.arange(a, b).float()}
+    buf = D.remember(None, batch(0, 6), 4)  # the first batch alone is already cut to the size
+    assert buf["obs"].view(-1).tolist() == [2, 3, 4, 5]
+    buf = D.remember(buf, batch(6, 9), 4)
+    assert buf["obs"].view(-1).tolist() == [5, 6, 7, 8] and buf["rew"].tolist() == [5, 6, 7, 8]
+    assert D.resolve_args(D.Args(skills="x")).buffer == 1000 and D.resolve_args(D.Args(skills="x", paper=True)).buffer == 0
+
+
 def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_linearizer, tiny_skills, tmp_path):
     lin, skills = str(tiny_linearizer / "linearizer.pt2"), str(tiny_skills)
     tiny = ["--task", "AntMultiGoals", "--skills", skills, "--linearizer", lin, "--trajectories", "2",
@@ -137,6 +146,7 @@ def test_runs_when_copied_alone(tiny_linearizer, tmp_path):
     (["--lr", "nan"], "--lr must be finite"),
     (["--epochs", "0"], "--epochs must be >= 1, got 0"),  # not silently the preset
     (["--grad-steps", "0"], "--grad-steps must be >= 1, got 0"),
+    (["--buffer", "-1"], "--buffer must be >= 0, got -1"),
 ])
 def test_bad_input_is_one_line_and_no_run_directory(tiny_linearizer, tiny_skills, tmp_path, monkeypatch, capsys,
                                                     args, message):
