@@ -98,12 +98,12 @@ class Args:
     trajectories: int = 10
     """episodes per epoch (appendix I.4: 10)"""
     grad_steps: Optional[int] = None
-    """full-batch updates per epoch (default 16; the authors' 4 with --paper)"""
+    """updates per epoch (default 16; the authors' 4 full-batch updates with --paper)"""
     buffer: Optional[int] = None
     """meta transitions kept from past epochs for the updates, FIFO (default 1000 (small); 0 with --paper:
     the authors' none, each update then on this epoch's batch only)"""
     minibatch: Optional[int] = None
-    """meta transitions per update drawn from the buffer (default 256; 0: the whole buffer or batch)"""
+    """meta transitions per update, drawn with replacement from the buffer (default 256; 0: all of it)"""
     hidden: int = 512
     lr: float = 3e-4
     alpha: Optional[float] = None
@@ -132,8 +132,9 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown task {args.task!r}; known: {', '.join(TASKS)} (CheetahImitation's data is not published)")
     if args.controller not in CONTROLLERS:
         fail(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
-    for k, small, paper in (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01),
-                             ("buffer", 1000, 0), ("minibatch", 256, 0)):
+    presets = (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01),
+               ("buffer", 1000, 0), ("minibatch", 256, 0))  # (flag, small default, --paper)
+    for k, small, paper in presets:
         if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
             setattr(args, k, paper if args.paper else small)
     bad = pointenv.nonfinite_fields(args)

@@ -103,7 +103,9 @@ def test_the_replay_buffer_keeps_the_last_transitions_in_order():
     assert buf["obs"].view(-1).tolist() == [2, 3, 4, 5]
     buf = D.remember(buf, batch(6, 9), 4)
     assert buf["obs"].view(-1).tolist() == [5, 6, 7, 8] and buf["rew"].tolist() == [5, 6, 7, 8]
-    assert D.resolve_args(D.Args(skills="x")).buffer == 1000 and D.resolve_args(D.Args(skills="x", paper=True)).buffer == 0
+    small, paper = D.resolve_args(D.Args(skills="x")), D.resolve_args(D.Args(skills="x", paper=True))
+    assert (small.buffer, small.minibatch, small.alpha, small.grad_steps) == (1000, 256, 0.1, 16)
+    assert (paper.buffer, paper.minibatch, paper.alpha, paper.grad_steps, paper.epochs) == (0, 0, 0.01, 4, 5001)
 
 
 def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_linearizer, tiny_skills, tmp_path):
