@@ -421,6 +421,7 @@ def compose_curves(runs, out: str, path: str):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    label = {r.group: r.col or r.group for r in runs}  # the column names: DIAYN-L on a linearizer
     drawn, table = False, {}
     for i, method in enumerate(dict.fromkeys(r.group for r in runs)):
         curves = [c for c in (load_curve(os.path.join(out, r.name)) for r in runs if r.group == method) if c]
@@ -436,8 +437,7 @@ def compose_curves(runs, out: str, path: str):
                                                                          chance[j], minutes[j])
         for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
             x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
-            name = next(r.col or r.group for r in runs if r.group == method)  # DIAYN-L on a linearizer
-            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{name} ({len(curves)} seeds)")
+            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label[method]} ({len(curves)} seeds)")
             ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
             ax.plot(x, chance, ":", color=color)
     if not drawn:
@@ -454,7 +454,6 @@ def compose_curves(runs, out: str, path: str):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     methods = list(dict.fromkeys(m for row in table.values() for m in row))
-    label = {r.group: r.col or r.group for r in runs}  # DIAYN-L on a linearizer
     lines = ["| epoch | env steps | " + " | ".join(f"{label[m]}: low-bias I (chance), train min" for m in methods) + " |",
              "|---|---|" + "---|" * len(methods)]
     for (epoch, steps), row in sorted(table.items(), key=lambda kv: kv[0][0]):

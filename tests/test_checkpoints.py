@@ -74,6 +74,7 @@ def test_the_external_return_is_the_sum_of_the_env_rewards_stepped_by_hand():
             assert summed[k][i] == pytest.approx(total, abs=1e-9), (i, k)
         env.close()
 
+
 SKILLS = {"Ant": "ant_ibol_skill_policy.pt2", "HalfCheetah": "halfcheetah_ibol_skill_policy.pt2"}
 
 # The shipped IBOL skill policies (downstream.py's defaults), in a folder with pointenv.py and the two files only.
