@@ -43,7 +43,7 @@ sizes (width 512, 64 trajectories, lr 1e-4, 1e4 epochs) come with --paper:
     python ibol.py --env Ant --linearizer checkpoints/ant_linearizer.pt2 [--paper]
 The small MuJoCo default trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (see PRESETS);
 --capture-video adds skills.gif, 8 skills rendered headless (MUJOCO_GL=egl).
-Not here: downstream tasks (appendix I.5).
+Downstream tasks (appendix I.5): downstream.py, on the skill_policy.pt2 written beside checkpoint.pt.
 """
 
 from __future__ import annotations
@@ -349,9 +349,16 @@ class TrajectoryEncoder(nn.Module):
             self.mean[-1].weight.mul_(mean_scale)  # [code] te_w_scale, x10 on the (Xavier) init
             self.log_std[-1].bias.fill_(math.log(init_std))  # [code] te_init_std
 
-    def forward(self, states: torch.Tensor):
-        """states (N, T', obs) -> mean, std (N, dim_z)."""
-        h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
+    def forward(self, states: torch.Tensor, lengths: Optional[torch.Tensor] = None):
+        """states (N, T', obs) -> mean, std (N, dim_z). lengths (N,): each trajectory's states up to its end
+        (a termination, appendix I.2); the LSTM reads only those and the mean pools over them ([code] the
+        encoder reads each path at its own length). None: every trajectory is T' long."""
+        if lengths is None:
+            h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
+        else:
+            packed = nn.utils.rnn.pack_padded_sequence(states, lengths, batch_first=True, enforce_sorted=False)
+            h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
+            h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)  # (N, 2 * hidden)
         return self.mean(h), self.log_std(h).exp()
 
 
@@ -408,12 +415,28 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
 
     batch: obs (N, T, obs) the states acted on, log_x (N, T, 2 act) the actions in Beta space (see
     `beta_log_x`), enc_in (N, T', obs) the encoder's input; without --no-u also u (N, d) and
-    log_pi_s_marginal (N, T), unless --recompute-marginal.
+    log_pi_s_marginal (N, T), unless --recompute-marginal. alive (N, T): 1 where the action was taken
+    before the episode ended (appendix I.2: Humanoid's falls), or None when every trajectory runs to the
+    horizon; steps after the end enter no loss and no return, and the encoder reads enc_len (N,) states.
     log_scale = -sum log(high - low), the Jacobian of the affine map from (0, 1) to the action box, so
     every log-density below is that of the env action g (it cancels in log pi_z - log pi_s).
     """
-    obs, log_x = batch["obs"], batch["log_x"]
-    mean, std = nets["encoder"](batch["enc_in"])  # (N, d) each
+    obs, log_x, alive = batch["obs"], batch["log_x"], batch.get("alive")
+    if alive is None:  # the unmasked path, bit-identical to the code before masks
+        def time_mean(x):  # (N, T) -> (N,), the mean over t
+            return x.mean(1)
+
+        def time_sum(x):
+            return x.sum(1)
+    else:  # [code] per-trajectory means over its own steps (iod.py: sum / valids)
+        n_live = alive.sum(1)
+
+        def time_mean(x):
+            return (x * alive).sum(1) / n_live
+
+        def time_sum(x):
+            return (x * alive).sum(1)
+    mean, std = nets["encoder"](batch["enc_in"], batch.get("enc_len"))  # (N, d) each
     kl = kl_z(mean, std)  # (N,)
 
     # reconstruction: K reparameterized z_k ~ p_phi(z | s_0:T), appendix B eq. (1)
@@ -437,16 +460,18 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
         aux = log_normal(u, mean, std)  # log p_phi(u | s_0:T): [code] the z-encoder evaluated at u
 
     # encoder and skill policy: minimize -E[log pi_z] + beta KL - lambda log p_phi(u | s_0:T)
-    loss_ez = -log_pi_z.mean() + args.beta * kl.mean() - args.lam * aux.mean()
+    log_pi_z_mean = log_pi_z.mean() if alive is None else time_mean(log_pi_z).mean()
+    loss_ez = -log_pi_z_mean + args.beta * kl.mean() - args.lam * aux.mean()
 
     # sampling policy: REINFORCE with the detached per-trajectory return ([code] no discount, no baseline)
     lam = 0.0 if args.no_u else args.lam
-    ret = ((log_pi_z - args.alpha_s * log_pi_s_hat).mean(1) - args.beta * kl + lam * aux).detach()  # (N,)
+    ret = (time_mean(log_pi_z - args.alpha_s * log_pi_s_hat) - args.beta * kl + lam * aux).detach()  # (N,)
     adv = ret - ret.mean() if args.baseline else ret
-    loss_s = -(log_pi_s.sum(1) * adv).mean()
+    loss_s = -(time_sum(log_pi_s) * adv).mean()
 
+    log_pi_s_hat_mean = log_pi_s_hat.mean() if alive is None else time_mean(log_pi_s_hat).mean()
     info = {"losses/encoder_skill": loss_ez.item(), "losses/sampling_policy": loss_s.item(),
-            "losses/log_pi_z": log_pi_z.mean().item(), "losses/log_pi_s_marginal": log_pi_s_hat.mean().item(),
+            "losses/log_pi_z": log_pi_z_mean.item(), "losses/log_pi_s_marginal": log_pi_s_hat_mean.item(),
             "losses/kl_z": kl.mean().item(), "losses/log_p_u": aux.mean().item(),
             "losses/return": ret.mean().item(), "charts/encoder_std": std.mean().item()}
     return loss_ez + loss_s, info
@@ -464,14 +489,18 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
 
     The marginal log pi_s(g_t | s_t) is estimated here, once, under the policy that sampled the batch:
     it enters pi_s's return only, detached, so the REINFORCE estimator wants it at the sampling policy.
+    An episode that ends (Humanoid's fall, appendix I.2) holds its last state; the batch then carries the
+    mask alive (N, T) of the actions taken before the end and enc_len (N,), the states the encoder reads.
     """
     n, horizon, norm = args.num_trajectories, env.horizon, nets["obs_norm"]
     raw = [torch.from_numpy(env.reset(n))]
     s = norm(raw[0])  # networks see normalized states
-    states, xs = [s], []
+    states, xs, alive = [s], [], []
+    live = torch.ones(n)
     u = None if args.no_u else torch.randn(n, args.dim_z)  # one u per trajectory
     lstm_state = None
     for _ in range(horizon):
+        alive.append(live)
         if args.no_u:
             ab, lstm_state = nets["pi_s"](s.unsqueeze(1), lstm_state)
             ab = ab.squeeze(1)
@@ -482,11 +511,20 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
         s = norm(raw[-1])
         states.append(s)
         xs.append(x)
+        live = live * torch.as_tensor(~env.done, dtype=torch.float32)  # 0 from the step after the end on
+    alive = torch.stack(alive, 1)  # (N, T)
+    ended = bool((alive == 0).any())
     if args.obs_norm == "ema":  # appendix I.4: the statistics follow the data the policy visits
-        norm.update(torch.stack(raw), args.ema_rate)
+        raw = torch.stack(raw)  # (T + 1, N, obs)
+        if ended:  # the live states only: s_0 and the state after each live action
+            raw = raw[torch.cat([torch.ones(1, n), alive.T]) > 0]
+        norm.update(raw, args.ema_rate)
     states = torch.stack(states, 1)  # (N, T + 1, obs), normalized
     batch = {"obs": states[:, :-1], "log_x": beta_log_x(torch.stack(xs, 1)),
              "enc_in": states if args.encode_final_state else states[:, :-1]}
+    if ended:  # masks only when an episode ended, so runs that never end keep the unmasked (bit-exact) path
+        batch["alive"] = alive
+        batch["enc_len"] = alive.sum(1).long() + (1 if args.encode_final_state else 0)
     if u is not None:
         batch["u"] = u
     if u is not None and not args.recompute_marginal:

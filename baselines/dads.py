@@ -499,8 +499,10 @@ def main(args: Args):
     try:
         for epoch in bar:
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
-            if args.obs_norm == "ema":
-                norm.update(states, args.ema_rate)
+            if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
+                ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
+                norm.update(states[torch.cat([torch.ones(len(z), 1), alive], 1) > 0] if ended else states,
+                            args.ema_rate)
             horizon = xs.shape[1]
             done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
             done[:, :-1] = alive[:, :-1] - alive[:, 1:]

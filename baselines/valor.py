@@ -231,9 +231,15 @@ class TrajectoryEncoder(nn.Module):
             self.mean[-1].weight.mul_(mean_scale)
             self.log_std[-1].bias.fill_(math.log(init_std))
 
-    def forward(self, states: torch.Tensor):
-        """states (N, T', obs) -> mean, std (N, dim_z)."""
-        h = self.lstm(states)[0].mean(1)
+    def forward(self, states: torch.Tensor, lengths: Optional[torch.Tensor] = None):
+        """states (N, T', obs) -> mean, std (N, dim_z). lengths (N,): each trajectory's states up to its end
+        (a termination); the LSTM reads only those and the mean pools over them. None: all T' long."""
+        if lengths is None:
+            h = self.lstm(states)[0].mean(1)
+        else:
+            packed = nn.utils.rnn.pack_padded_sequence(states, lengths, batch_first=True, enforce_sorted=False)
+            h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
+            h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)
         return self.mean(h), self.log_std(h).exp()
 
 
@@ -246,14 +252,15 @@ def valor_losses(args, pi, decoder, batch):
     """VPG on the terminal reward log q(z | tau) with an entropy bonus, and the decoder's likelihood.
 
     batch: obs (N, T, obs) what the policy saw, x (N, T, A) its actions in (0, 1), alive (N, T) 0 after a
-    termination, dec_in (N, T', obs') the decoder's input, z (N, d). Returns the summed loss (one Adam
+    termination, dec_in (N, T', obs') the decoder's input, z (N, d), and dec_len (N,) the decoder's states
+    up to each trajectory's end when one ended (absent: all T' long). Returns the summed loss (one Adam
     over both networks: the reward is detached, so each network gets only its own gradient) and the
     logged values."""
     a, b = pi(batch["obs"], batch["z"].unsqueeze(1).expand(-1, batch["obs"].shape[1], -1)).chunk(2, -1)
     dist = torch.distributions.Beta(a, b, validate_args=False)
     log_pi = dist.log_prob(batch["x"]).sum(-1) * batch["alive"]  # (N, T)
     entropy = (dist.entropy() + math.log(2.0)).sum(-1) * batch["alive"]  # of y = 2x - 1: H(y) = H(x) + log 2
-    mean, std = decoder(batch["dec_in"])
+    mean, std = decoder(batch["dec_in"], batch.get("dec_len"))
     log_q = log_normal(batch["z"], mean, std)  # (N,)
     ret = log_q.detach()  # the terminal reward, the return of every step (no discount)
     adv = ret - ret.mean() if args.baseline else ret
@@ -438,10 +445,14 @@ def main(args: Args):
     try:
         for epoch in bar:
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
-            if args.obs_norm == "ema":
-                norm.update(states, args.ema_rate)
+            ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
+            if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
+                norm.update(states[torch.cat([torch.ones(len(z), 1), alive], 1) > 0] if ended else states,
+                            args.ema_rate)
             pi_obs, dec_obs = views(args, env, norm, states)
             batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
+            if ended:  # the decoder reads every stride-th state up to the state the episode ended in
+                batch["dec_len"] = alive.sum(1).long() // args.decoder_stride + 1
             done_epochs = epoch + 1
             for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
                 loss, info = valor_losses(args, pi, decoder, batch)

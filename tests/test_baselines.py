@@ -108,6 +108,26 @@ def test_valor_reward_is_the_decoder_log_likelihood_and_vpg_has_its_gradient():
     assert loss.item() == pytest.approx(expected.item(), abs=1e-4)
 
 
+def test_valor_trajectory_that_ends_early_counts_only_its_live_steps():
+    """Issue 14: a trajectory ending at step 3 of 5 gives VALOR the losses of the 3-step trajectory alone; the
+    decoder reads its states up to the end (here every state: --decoder-stride 1)."""
+    torch.manual_seed(0)
+    pi = valor.BetaPolicy(2, 2, 2, 8)
+    dec = valor.TrajectoryEncoder(2, 2, 8, init_std=0.1, mean_scale=1.0)
+    states, x, z = torch.randn(1, 6, 2), torch.rand(1, 5, 2) * 0.8 + 0.1, torch.randn(1, 2)
+    args = valor.Args(decoder_stride=1)
+    padded = {"obs": states[:, :-1], "x": x, "z": z, "alive": torch.tensor([[1.0, 1, 1, 0, 0]]),
+              "dec_in": states, "dec_len": torch.tensor([4])}
+    short = {"obs": states[:, :3], "x": x[:, :3], "z": z, "alive": torch.ones(1, 3), "dec_in": states[:, :4]}
+    loss_p, info_p = valor.valor_losses(args, pi, dec, padded)
+    loss_s, info_s = valor.valor_losses(args, pi, dec, short)
+    assert loss_p.item() == pytest.approx(loss_s.item(), rel=1e-6, abs=1e-6)
+    for k in ("losses/policy", "losses/decoder", "charts/reward"):
+        assert info_p[k] == pytest.approx(info_s[k], rel=1e-6, abs=1e-6), k
+    junk = {**padded, "dec_in": torch.cat([states[:, :4], states[:, 4:] + 9.0], 1)}
+    assert valor.valor_losses(args, pi, dec, junk)[0].item() == loss_p.item()
+
+
 def test_valor_logs_the_entropy_of_the_action_in_minus_one_one():
     """charts/entropy is H(y) of y = 2x - 1 = H(x) + log 2 per dim: checked against a Monte-Carlo estimate
     -E[log pi(y)] with the policy's own density of y (the earlier sign read 4 log 2 = 2.77 nats low here)."""

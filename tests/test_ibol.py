@@ -126,6 +126,101 @@ def test_losses_on_a_batch_have_the_paper_signs():
     assert info["losses/encoder_skill"] == pytest.approx(-info["losses/log_pi_z"], rel=1e-5)
 
 
+def _mask_case(seed=0):
+    """Two trajectories of 5 steps; the second ends after its 3rd action (its states from s_4 on and its
+    actions from step 4 on are padding). Returns the nets, the args and the padded batch."""
+    torch.manual_seed(seed)
+    args = ibol.resolve_args(ibol.Args(num_u_samples=4, num_z_samples=3, lam=0.45, beta=0.1))
+    nets = {"pi_s": ibol.BetaPolicy(2, 2, 2, 8), "pi_z": ibol.BetaPolicy(2, 2, 2, 8),
+            "encoder": ibol.TrajectoryEncoder(2, 2, 8, 0.1, 10.0)}
+    states, x = torch.randn(2, 6, 2), torch.rand(2, 5, 2) * 0.9 + 0.05
+    alive = torch.tensor([[1.0] * 5, [1.0, 1, 1, 0, 0]])
+    batch = {"obs": states[:, :-1], "log_x": ibol.beta_log_x(x), "enc_in": states, "u": torch.randn(2, 2),
+             "log_pi_s_marginal": torch.randn(2, 5), "alive": alive, "enc_len": torch.tensor([6, 4])}
+    return args, nets, batch
+
+
+def _losses(args, nets, batch, seed=1):
+    torch.manual_seed(seed)  # the same K draws of z in both calls
+    loss, info = ibol.ibol_losses(args, nets, batch, log_scale=0.0)
+    return loss.item(), info
+
+
+def test_a_trajectory_that_ends_early_counts_only_its_live_steps():
+    """Issue 14: a trajectory ending at step 3 of 5 gives the losses of the 3-step trajectory alone, and
+    what lies past its end (states, actions, marginal) changes nothing."""
+    args, nets, batch = _mask_case()
+    short = {"obs": batch["obs"][1:, :3], "log_x": batch["log_x"][1:, :3], "enc_in": batch["enc_in"][1:, :4],
+             "u": batch["u"][1:], "log_pi_s_marginal": batch["log_pi_s_marginal"][1:, :3]}
+    padded = {k: v[1:] for k, v in batch.items()}
+    loss_short, info_short = _losses(args, nets, short)
+    loss_padded, info_padded = _losses(args, nets, padded)
+    assert loss_padded == pytest.approx(loss_short, rel=1e-6, abs=1e-6)
+    for k in info_short:
+        assert info_padded[k] == pytest.approx(info_short[k], rel=1e-6, abs=1e-6), k
+
+    # garbage past the end of the second trajectory: bit-identical losses for the whole batch
+    loss_a, info_a = _losses(args, nets, batch)
+    junk = {k: v.clone() for k, v in batch.items()}
+    junk["obs"][1, 3:] += 7.0
+    junk["enc_in"][1, 4:] -= 5.0
+    junk["log_x"][1, 3:] = ibol.beta_log_x(torch.full((2, 2), 0.01))
+    junk["log_pi_s_marginal"][1, 3:] = 100.0
+    loss_b, info_b = _losses(args, nets, junk)
+    assert loss_a == loss_b and info_a == info_b
+    # and the mask does something: the same batch read as if both ran to the horizon gives other losses
+    assert _losses(args, nets, batch)[0] != _losses(args, nets, {**batch, "alive": torch.ones(2, 5),
+                                                                  "enc_len": torch.tensor([6, 6])})[0]
+
+
+def test_encoder_reads_each_trajectory_up_to_its_end():
+    """The bidirectional encoder on a padded batch gives each trajectory's output alone; with full lengths it
+    equals the unpacked path."""
+    torch.manual_seed(0)
+    enc = ibol.TrajectoryEncoder(3, 2, 8, 0.1, 10.0)
+    s = torch.randn(2, 6, 3)
+    m, sd = enc(s, torch.tensor([6, 4]))
+    m1, sd1 = enc(s[1:, :4])
+    assert torch.allclose(m[1], m1[0], atol=1e-6) and torch.allclose(sd[1], sd1[0], atol=1e-6)
+    m_full, sd_full = enc(s)
+    m_len, sd_len = enc(s, torch.tensor([6, 6]))
+    assert torch.allclose(m_full, m_len, atol=1e-6) and torch.allclose(sd_full, sd_len, atol=1e-6)
+
+
+class _EndingEnv:
+    """A batch env of 2 that moves by the action; env 1 (if `ends`) terminates at its 2nd step and then
+    holds its state, as pointenv.LinearizedBatch does."""
+    horizon, loc_dims = 4, (0, 1)
+
+    def __init__(self, ends: bool):
+        self.ends = ends
+
+    def reset(self, n):
+        self.t, self.s = 0, np.zeros((n, 2), np.float32)
+        return self.s.copy()
+
+    def step(self, a):
+        self.t += 1
+        held = np.array([False, self.ends and self.t > 2])
+        self.s = np.where(held[:, None], self.s, self.s + a).astype(np.float32)
+        self.done = np.array([False, self.ends and self.t >= 2])
+        return self.s.copy()
+
+
+def test_collect_masks_the_steps_after_an_episode_ends():
+    torch.manual_seed(0)
+    args = ibol.resolve_args(ibol.Args(num_trajectories=2, num_u_samples=4, hidden=8, obs_norm="none"))
+    space = type("Space", (), {"shape": (2,)})
+    nets = ibol.make_nets(args, type("Env", (), {"observation_space": space, "action_space": space})())
+    low, high = torch.full((2,), -1.0), torch.full((2,), 1.0)
+    batch = ibol.collect(args, _EndingEnv(ends=True), nets, low, high)
+    assert batch["alive"].tolist() == [[1, 1, 1, 1], [1, 1, 0, 0]]
+    assert batch["enc_len"].tolist() == [5, 3]  # s_0, s_1 and s_2, the state it ended in
+    # an env that never ends gets no mask: the unmasked path, the one every run on Ant or PointEnv takes
+    batch = ibol.collect(args, _EndingEnv(ends=False), nets, low, high)
+    assert "alive" not in batch and "enc_len" not in batch
+
+
 def test_ema_normalizer():
     x = torch.randn(500, 3) * torch.tensor([1.0, 2.0, 0.5]) + torch.tensor([3.0, -1.0, 0.0])
     norm = ibol.ObsNormalizer(torch.zeros(3), torch.ones(3))

@@ -51,3 +51,25 @@ def test_batch_reset_is_seeded_and_in_range():
 def test_unknown_env_raises():
     with pytest.raises(ValueError, match="unknown env"):
         pointenv.make_batch_env("Nope", seed=0)
+
+
+def test_a_humanoid_that_falls_holds_its_last_state():
+    """Humanoid ends when the torso leaves z in [1, 2] (appendix I.2): after the fall LinearizedBatch holds
+    the last observation, its trace stays at the last live location (so the metrics read the location at
+    the last live step) and it earns no more reward."""
+    batch = pointenv.LinearizedBatch("Humanoid", None, seed=0, workers=1, macro_step=10)  # random actions
+    try:
+        obs, held = batch.reset(3), 0
+        for k in range(60):
+            before, was_done = obs.copy(), batch.done.copy() if k else np.zeros(3, bool)
+            obs = batch.step(np.zeros((3, batch.action_space.shape[0]), np.float32))
+            for i in np.flatnonzero(was_done):  # ended before this macro step
+                np.testing.assert_array_equal(obs[i], before[i])
+                np.testing.assert_array_equal(batch.trace[i], np.repeat(before[i][None, :2], 10, 0))
+                assert batch.reward[i] == 0.0
+                held += 1
+            if held >= 3:
+                break
+        assert held >= 3  # random inner actions fell within 600 steps, and the holding was checked
+    finally:
+        batch.close()

@@ -1,0 +1,31 @@
+"""Issue 14: Hopper (500-step episodes) and Humanoid (1000 steps, ends when the torso falls out of z in
+[1, 2]) end to end on a tiny budget: the linearizer, then IBOL and each baseline on it."""
+
+import json
+
+import pytest
+import torch
+
+from conftest import TINY_LIN, run
+
+SKILLS_TINY = ["--epochs", "1", "--num-trajectories", "2", "--eval-trajectories", "4", "--threads", "1",
+               "--workers", "1"]
+SAC_TINY = ["--grad-steps", "3", "--batch-size", "32"]
+
+
+@pytest.mark.parametrize("env, goal_dims", [("Hopper", 1), ("Humanoid", 2)])
+def test_every_script_runs_on_the_env(tmp_path, env, goal_dims):
+    run("linearizer_sac.py", "--env", env, *TINY_LIN, "--run-dir", "lin", cwd=tmp_path)
+    lin = tmp_path / "lin" / "linearizer.pt2"
+    m = json.loads((tmp_path / "lin" / "metrics.json").read_text())
+    assert m["coverage"] >= 1 and m["coverage_random"] >= 1
+    for script, extra in (("ibol.py", ["--num-u-samples", "4", "--num-z-samples", "2"]),
+                          ("baselines/diayn.py", SAC_TINY), ("baselines/valor.py", []),
+                          ("baselines/dads.py", SAC_TINY)):
+        name = script.split("/")[-1][:-3]
+        run(script, "--env", env, "--linearizer", lin, *SKILLS_TINY, *extra, "--run-dir", name, cwd=tmp_path)
+        metrics = json.loads((tmp_path / name / "metrics.json").read_text())
+        assert metrics["env"] == env and metrics["paper"]["n"] == 4, script
+        ckpt = torch.load(tmp_path / name / "checkpoint.pt", weights_only=True)
+        assert ckpt["epoch"] == 1 and ckpt["args"]["linearizer"] == str(lin), script
+        assert (tmp_path / name / "skill_policy.pt2").exists(), script
