@@ -108,6 +108,9 @@ class Args:
     lr: float = 3e-4
     alpha: Optional[float] = None
     """the fixed entropy coefficient (default 0.1; the authors' 0.01 with --paper)"""
+    relative_goal: bool = False
+    """append goal - location (divided by the goal scale) instead of the goal: a departure from the authors,
+    who append the goal itself (the controller then has to learn the difference)"""
     gamma: float = 0.99
     tau: float = 5e-3
     smooth: Optional[int] = None
@@ -285,12 +288,14 @@ def remember(buffer: Optional[dict], batch: dict, size: int) -> dict:
 
 # ----------------------------------------------------------------------------------------------------
 # rollouts: task env = linearized batch + goal rule; the skill policy in between
-def meta_obs(obs: np.ndarray, goals: np.ndarray, task: GoalTask) -> torch.Tensor:
+def meta_obs(obs: np.ndarray, goals: np.ndarray, task: GoalTask, relative: bool = False) -> torch.Tensor:
     """[env obs with its location dims divided by the task's goal scale, goal / scale]: what the
-    meta-controller sees (the authors append the goal to the observation)."""
+    meta-controller sees (the authors append the goal to the observation); relative: (goal - location) /
+    scale in place of goal / scale."""
     o = obs.copy()
     o[:, task.loc_dims] /= task.scale
-    return torch.as_tensor(np.concatenate([o, goals / task.scale], -1), dtype=torch.float32)
+    w = goals - obs[:, task.loc_dims] if relative else goals
+    return torch.as_tensor(np.concatenate([o, w / task.scale], -1), dtype=torch.float32)
 
 
 @torch.no_grad()
@@ -303,7 +308,7 @@ def collect(args: Args, env, task: GoalTask, nets: dict, skills, dim: int, rng: 
     ret, paid, n_paid = np.zeros(n), np.zeros(n), 0
     batch = {k: [] for k in ("obs", "act", "rew", "next_obs", "done")}
     for m in range(steps):
-        o = meta_obs(obs, goals, task)
+        o = meta_obs(obs, goals, task, args.relative_goal)
         if args.controller == "random":
             a = torch.empty(n, dim).uniform_(-1.0, 1.0)  # z = 2 a uniform in [-2, 2]^d
         else:
@@ -324,7 +329,7 @@ def collect(args: Args, env, task: GoalTask, nets: dict, skills, dim: int, rng: 
         batch["obs"].append(o)
         batch["act"].append(a)
         batch["rew"].append(torch.as_tensor(r_meta, dtype=torch.float32))
-        batch["next_obs"].append(meta_obs(obs, goals, task))
+        batch["next_obs"].append(meta_obs(obs, goals, task, args.relative_goal))
         batch["done"].append(torch.full((n,), float(m == steps - 1)))
     return {k: torch.cat(v) for k, v in batch.items()}, ret, paid / max(n_paid, 1)
 

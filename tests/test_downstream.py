@@ -97,6 +97,17 @@ def test_the_task_features_never_reach_the_skill_policy(task, meta_steps):
     assert np.allclose(dist, -ret / meta_steps)  # the mean paid distance
 
 
+def test_meta_observation_appends_the_goal_or_its_offset_from_the_position():
+    task = D.GoalTask("AntMultiGoals")  # goal scale 15
+    obs = np.zeros((1, 29), np.float32)
+    obs[0, :3] = [3.0, -6.0, 0.5]
+    goals = np.array([[12.0, 9.0]])
+    o = D.meta_obs(obs, goals, task).numpy()[0]
+    assert o.shape == (31,) and o[:3] == pytest.approx([0.2, -0.4, 0.5]) and o[29:] == pytest.approx([0.8, 0.6])
+    r = D.meta_obs(obs, goals, task, relative=True).numpy()[0]
+    assert r[:29] == pytest.approx(o[:29]) and r[29:] == pytest.approx([0.6, 1.0])  # (12 - 3, 9 + 6) / 15
+
+
 def test_the_replay_buffer_keeps_the_last_transitions_in_order():
     batch = lambda a, b: {"obs": torch.arange(a, b).float().view(-1, 1), "rew": torch.arange(a, b).float()}
     buf = D.remember(None, batch(0, 6), 4)  # the first batch alone is already cut to the size
