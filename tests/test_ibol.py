@@ -219,6 +219,13 @@ def test_collect_masks_the_steps_after_an_episode_ends():
     # an env that never ends gets no mask: the unmasked path, the one every run on Ant or PointEnv takes
     batch = ibol.collect(args, _EndingEnv(ends=False), nets, low, high)
     assert "alive" not in batch and "enc_len" not in batch
+    # the EMA normalizer learns from the live states only (the 5 + 3 above, not the held copies)
+    args = ibol.resolve_args(ibol.Args(num_trajectories=2, num_u_samples=4, hidden=8, obs_norm="ema", ema_rate=0.1))
+    nets = ibol.make_nets(args, type("Env", (), {"observation_space": space, "action_space": space})())
+    batch = ibol.collect(args, _EndingEnv(ends=True), nets, low, high)  # normalized by the identity: raw
+    expected = ibol.ObsNormalizer(torch.zeros(2), torch.ones(2))
+    expected.update(torch.cat([batch["enc_in"][0, :5], batch["enc_in"][1, :3]]), 0.1)
+    assert torch.equal(nets["obs_norm"].mean, expected.mean) and torch.equal(nets["obs_norm"].std, expected.std)
 
 
 def test_ema_normalizer():
