@@ -684,6 +684,8 @@ def main(argv=None):
                         "its shipped linearizer (xyo's default: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
                    help=f"compare and xyo: a subset of {' '.join(METHODS)}")
+    p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
+                   help=f"downstream: a subset of {' '.join(DOWNSTREAM_TASKS)}")
     p.add_argument("--skills-from", default=os.path.join("runs", "ablation"), metavar="DIR",
                    help="downstream: the folder holding the compare grids' outputs (compare_Ant, compare_HalfCheetah)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
@@ -708,6 +710,11 @@ def main(argv=None):
     unknown = [m for m in a.methods or () if m not in METHODS]
     if unknown:
         refuse(f"unknown method {', '.join(unknown)}; known: {', '.join(METHODS)}")
+    unknown = [t for t in a.tasks or () if t not in DOWNSTREAM_TASKS]
+    if unknown:
+        refuse(f"unknown task {', '.join(unknown)}; known: {', '.join(DOWNSTREAM_TASKS)}")
+    if a.tasks and a.grid != "downstream":
+        refuse("--tasks is for the downstream grid")
     env = "Ant" if a.grid == "xyo" and a.env == "PointEnv" else a.env  # the x-y prior needs a MuJoCo env
     if (env != "PointEnv" or a.methods) and a.grid not in ("compare", "xyo"):
         refuse("--env and --methods are for the compare and xyo grids")
@@ -717,6 +724,8 @@ def main(argv=None):
     runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo")
             else make(a.seeds or default_seeds, a.epochs, skills_from=os.path.abspath(a.skills_from))
             if a.grid == "downstream" else make(a.seeds or default_seeds, a.epochs))
+    if a.tasks:  # downstream: only these tasks' runs (the composed figure then has their panels only)
+        runs = [r for r in runs if r.row in a.tasks]
     out = a.out or os.path.join("runs", "ablation", a.grid if env == "PointEnv" else f"{a.grid}_{env}")
     missing = [r for r in runs if r.needs and not os.path.isfile(r.needs)]
     if missing:  # downstream: skills of a compare grid that has not run (its runs write skill_policy.pt2)

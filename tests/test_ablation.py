@@ -191,6 +191,8 @@ def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path
     (["compare", "--env", "Hopper"], "--env Hopper: no shipped linearizer in checkpoints/"),
     (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
     (["ibol", "--env", "Ant"], "--env and --methods are for the compare and xyo grids"),
+    (["downstream", "--tasks", "AntGoal", "HumanoidGoal"], "unknown task HumanoidGoal"),
+    (["compare", "--tasks", "AntGoal"], "--tasks is for the downstream grid"),
 ])
 def test_bad_compare_input_is_one_line(tmp_path, args, message):
     proc = run("ablation.py", *args, "--out", "o", cwd=tmp_path, check=False)
@@ -249,3 +251,11 @@ def test_downstream_grid_leaves_out_runs_whose_skills_are_missing(tmp_path):
     proc = run("ablation.py", "downstream", "--seeds", "1", "--skills-from", "nowhere", "--dry-run", cwd=tmp_path)
     assert "left out 15 runs whose skills are missing" in proc.stdout
     assert [line.split()[3] for line in proc.stdout.splitlines()[1:]] == ["AntGoal", "AntMultiGoals", "CheetahGoal"]
+
+
+def test_downstream_grid_runs_only_the_tasks_asked_for(tmp_path):
+    proc = run("ablation.py", "downstream", "--seeds", "1", "2", "--tasks", "CheetahGoal", "--skills-from", "nowhere",
+               "--dry-run", cwd=tmp_path)
+    assert "left out 10 runs whose skills are missing" in proc.stdout
+    commands = proc.stdout.splitlines()[1:]
+    assert [c.split()[3] for c in commands] == ["CheetahGoal", "CheetahGoal"]  # the goal-space runs, seeds 1, 2
