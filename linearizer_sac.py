@@ -116,7 +116,8 @@ class Args:
     """reward added per step (appendix I.2: 0.03 for Humanoid, 0 otherwise)"""
     reward_norm: Optional[bool] = None
     """--reward-norm True/False: rewards as (r - mean) / std with an EMA of the batch statistics ([code]
-    without a buffer; with a buffer the sampled minibatches are scaled by the same statistics). Default:
+    without a buffer; with a buffer the sampled minibatches are scaled by the same statistics), r / std on
+    the envs whose episodes end (TERMINATES: Humanoid), where a shift would change the best policy. Default:
     on in the small preset; with --paper only without a buffer, as in the code"""
     reward_ema: float = 0.99
     """keep rate of the EMA of the reward mean/std ([code] 0.99)"""
@@ -147,6 +148,11 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
     "Humanoid": dict(goal_prior_beta=1.0, replay_buffer=True, trajectories=5, alive_bonus=0.03, paper_epochs=300_000),
 }
 POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
+# Envs whose episodes end early (appendix I.2: Humanoid's fall). There --reward-norm only divides by the std:
+# subtracting the mean is harmless when every episode runs to the horizon, but with terminations it changes
+# which policy is best (the normalized rewards average 0, so the alive bonus cancels and ending an episode
+# costs nothing). Measured: the small default with the mean subtracted fell after 48 of 1000 steps.
+TERMINATES = {"Humanoid"}
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
 SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
@@ -282,6 +288,11 @@ def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int
 
 
 # ----------------------------------------------------------------------------------------------------
+def normalize_reward(r: torch.Tensor, mean: float, var: float, env: str) -> torch.Tensor:
+    """--reward-norm: (r - mean) / std, or r / std on the envs whose episodes end (TERMINATES)."""
+    return (r - (0.0 if env in TERMINATES else mean)) / math.sqrt(var + 1e-8)
+
+
 def random_state_stats(env_name: str, n: int, seed: int, length: int = 50):
     """Mean/std of the states of n random-action trajectories of `length` steps (appendix I.4)."""
     env = pointenv.make_mujoco(env_name, horizon=length)
@@ -568,13 +579,13 @@ def main(args: Args):
                 r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
                 r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
             if args.reward_norm and buffer is None:
-                flat[3] = (flat[3] - r_mean) / math.sqrt(r_var + 1e-8)
+                flat[3] = normalize_reward(flat[3], r_mean, r_var, args.env)
             for _ in range(args.grad_steps):
                 if buffer is not None:
                     j = torch.randint(0, buf_n, (args.batch_size,))
                     batch = [buffer[k][j] for k in buffer]
                     if args.reward_norm:  # the buffer keeps raw rewards; scale them by the current statistics
-                        batch[3] = (batch[3] - r_mean) / math.sqrt(r_var + 1e-8)
+                        batch[3] = normalize_reward(batch[3], r_mean, r_var, args.env)
                 else:
                     batch = list(flat)
                 batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)

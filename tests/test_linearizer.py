@@ -46,6 +46,21 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
     assert r3[0].tolist() == pytest.approx([-math.sqrt(2), -math.sqrt(2)])
 
 
+def test_reward_normalization_keeps_the_alive_bonus_where_episodes_end():
+    """(r - mean) / std on envs that never end; r / std on Humanoid, whose falls end episodes: there a shift
+    would cancel the alive bonus (the normalized rewards would average 0, and a fall would cost nothing)."""
+    import linearizer_sac as L
+    r = torch.tensor([0.03, 0.53, -0.47])  # alive bonus 0.03 plus the inner-product rewards 0, 0.5, -0.5
+    mean, var = r.mean().item(), r.var().item()
+    centred = L.normalize_reward(r, mean, var, "Ant")
+    assert centred.mean().item() == pytest.approx(0.0, abs=1e-6)
+    assert centred.std().item() == pytest.approx(1.0, abs=1e-3)
+    scaled = L.normalize_reward(r, mean, var, "Humanoid")
+    assert scaled.tolist() == pytest.approx((r / math.sqrt(var + 1e-8)).tolist())
+    assert scaled.sum().item() > 0  # staying up still pays
+    assert L.TERMINATES == {"Humanoid"} and "terminate_when_unhealthy" not in pointenv.MUJOCO["Humanoid"]["kwargs"]
+
+
 def test_cli_end_to_end_without_buffer(tiny_linearizer):
     r = tiny_linearizer
     for f in ("args.json", "checkpoint.pt", "linearizer.pt2", "metrics.json", "traces.png"):
