@@ -19,7 +19,8 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. That is
               --paper: the authors' alpha 0.01, 4 updates, 5001 epochs. The small default departs from it
               (README, "Downstream tasks", has the runs that show why): alpha 0.1, 16 updates an epoch on
-              minibatches of 256 from the last 1000 meta transitions (a small replay buffer), 500 epochs.
+              minibatches of 256 from the last 1000 meta transitions (a small replay buffer; 10000 on
+              AntMultiGoals, whose 1000 held 25 epochs and did not learn), 500 epochs.
               Without the buffer, the critic only ever sees this epoch's actions, the policy runs into a
               corner of [-2, 2]^d for every goal, and the critic's values elsewhere are never corrected.
 
@@ -72,6 +73,10 @@ SHIPPED = {  # the small shipped checkpoints (README: the commands that made the
     "HalfCheetah": ("checkpoints/halfcheetah_linearizer.pt2", "checkpoints/halfcheetah_ibol_skill_policy.pt2"),
 }
 CONTROLLERS = ("skills", "goal", "random")
+# the small default's replay buffer per task (meta transitions): AntMultiGoals makes 40 an epoch, each paid
+# for 1.6 m of progress at most in 4.3 m of goal noise; 1000 (25 epochs) did not learn there, 10000 did
+# (README, "Downstream tasks"). The other tasks keep the 1000 their runs were measured with.
+BUFFER = {"AntMultiGoals": 10_000}
 Z_RANGE = 2.0  # appendix I.4: the meta-controller selects z in [-2, 2]^d
 
 
@@ -100,8 +105,9 @@ class Args:
     grad_steps: Optional[int] = None
     """updates per epoch (default 16; the authors' 4 full-batch updates with --paper)"""
     buffer: Optional[int] = None
-    """meta transitions kept from past epochs for the updates, FIFO (default 1000 (small); 0 with --paper:
-    the authors' none, each update then on this epoch's batch only)"""
+    """meta transitions kept from past epochs for the updates, FIFO (small default 1000, 10000 on
+    AntMultiGoals: 40 noisy meta transitions an epoch, and 1000 did not learn; 0 with --paper: the authors'
+    none, each update then on this epoch's batch only)"""
     minibatch: Optional[int] = None
     """meta transitions per update, drawn with replacement from the buffer (default 256; 0: all of it)"""
     hidden: int = 512
@@ -136,7 +142,7 @@ def resolve_args(args: Args) -> Args:
     if args.controller not in CONTROLLERS:
         fail(f"unknown controller {args.controller!r}; known: {', '.join(CONTROLLERS)}")
     presets = (("epochs", 500, 5001), ("smooth", 100, 500), ("grad_steps", 16, 4), ("alpha", 0.1, 0.01),
-               ("buffer", 1000, 0), ("minibatch", 256, 0))  # (flag, small default, --paper)
+               ("buffer", BUFFER.get(args.task, 1000), 0), ("minibatch", 256, 0))  # (flag, small default, --paper)
     for k, small, paper in presets:
         if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
             setattr(args, k, paper if args.paper else small)

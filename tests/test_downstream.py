@@ -117,6 +117,8 @@ def test_the_replay_buffer_keeps_the_last_transitions_in_order():
     small, paper = D.resolve_args(D.Args(skills="x")), D.resolve_args(D.Args(skills="x", paper=True))
     assert (small.buffer, small.minibatch, small.alpha, small.grad_steps) == (1000, 256, 0.1, 16)
     assert (paper.buffer, paper.minibatch, paper.alpha, paper.grad_steps, paper.epochs) == (0, 0, 0.01, 4, 5001)
+    multi = [D.resolve_args(D.Args(skills="x", task="AntMultiGoals", **kw)) for kw in ({}, {"paper": True}, {"buffer": 7})]
+    assert [m.buffer for m in multi] == [10_000, 0, 7]  # AntMultiGoals' small default keeps 250 epochs
 
 
 def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_linearizer, tiny_skills, tmp_path):
