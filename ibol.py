@@ -86,6 +86,12 @@ class Args:
     threads: int = 2
     """torch CPU threads; 2 is 1.5x faster here for one run (benchmarks/ibol_epoch.py), use 1 per run when
     running several runs side by side"""
+    device: Optional[Literal["cpu", "cuda", "mps"]] = None
+    """where the networks, the losses and the L-sample marginal run (default cpu); the envs step on the CPU
+    and the checkpoints are saved on it. On --resume: the run's own device unless given"""
+    bf16: bool = False
+    """bfloat16 autocast for the losses and the marginal (--device cpu or cuda); the Beta and Gaussian
+    parameters stay float32. It pays only on hardware with bf16 matrix units (benchmarks/sac_bf16.py)"""
     epochs: Optional[int] = None
     """training epochs (default: the env preset, 800 on PointEnv, under 3 minutes on 2 cores, chosen from the
     learning curves of `python ablation.py init`; appendix J trains 5e3: --epochs 5000)"""
@@ -194,6 +200,10 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
     if pointenv.nonfinite_fields(args):
         fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
+    try:
+        args.device = pointenv.torch_device(args.device, args.bf16).type
+    except ValueError as e:
+        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -305,7 +315,7 @@ class BetaPolicy(nn.Module):
     def forward(self, s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         """s (..., obs) and c (..., cond), broadcast -> [alpha, beta] (..., 2 * act)."""
         h = torch.tanh(self.fc2(torch.tanh(self.fc_s(s) + self.fc_c(c))))
-        return F.softplus(self.head(h)) + 1.05
+        return F.softplus(self.head(h).float()) + 1.05  # float32 under --bf16: lgamma needs it
 
     def mode(self, s: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         """The mode of each Beta(a, b), (a - 1) / (a + b - 2) in (0, 1) (a, b > 1): the deterministic skill."""
@@ -326,7 +336,7 @@ class LSTMBetaPolicy(nn.Module):
     def forward(self, s: torch.Tensor, state=None):
         """s (N, T, obs) -> [alpha, beta] (N, T, 2 * act), and the LSTM state to continue from."""
         h, state = self.lstm(s, state)
-        return F.softplus(self.head(h)) + 1.05, state
+        return F.softplus(self.head(h).float()) + 1.05, state
 
 
 class TrajectoryEncoder(nn.Module):
@@ -356,10 +366,10 @@ class TrajectoryEncoder(nn.Module):
         if lengths is None:
             h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
         else:
-            packed = nn.utils.rnn.pack_padded_sequence(states, lengths, batch_first=True, enforce_sorted=False)
+            packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True, enforce_sorted=False)
             h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
             h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)  # (N, 2 * hidden)
-        return self.mean(h), self.log_std(h).exp()
+        return self.mean(h).float(), self.log_std(h).float().exp()
 
 
 def make_nets(args: Args, env) -> dict:
@@ -400,11 +410,11 @@ def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, log_x: torch.Tensor, 
     (chunk, T, L, hidden) activations in cache.
     """
     d = pi_s.fc_c.in_features
-    u = None if per_pair else torch.randn(num_u, d)  # (L, d), shared
+    u = None if per_pair else torch.randn(num_u, d, device=obs.device)  # (L, d), shared
     out = []
     for i in range(0, len(obs), chunk):
         o = obs[i:i + chunk]  # (chunk, T, obs)
-        u_i = torch.randn(*o.shape[:2], num_u, d) if per_pair else u  # (chunk, T, L, d) or (L, d)
+        u_i = torch.randn(*o.shape[:2], num_u, d, device=o.device) if per_pair else u  # (chunk, T, L, d) or (L, d)
         ab = pi_s(o.unsqueeze(2), u_i)  # (chunk, T, L, 2 act)
         out.append(torch.logsumexp(beta_log_prob(ab, log_x[i:i + chunk].unsqueeze(2)), -1))  # (chunk, T)
     return torch.cat(out) - math.log(num_u)
@@ -440,7 +450,7 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
     kl = kl_z(mean, std)  # (N,)
 
     # reconstruction: K reparameterized z_k ~ p_phi(z | s_0:T), appendix B eq. (1)
-    eps = torch.randn(args.num_z_samples, *mean.shape)  # (K, N, d)
+    eps = torch.randn(args.num_z_samples, *mean.shape, device=mean.device)  # (K, N, d)
     z = mean + std * eps  # (K, N, d)
     ab = nets["pi_z"](obs.unsqueeze(0), z.unsqueeze(2))  # (K, N, T, 2 act)
     log_pi_z = beta_log_prob(ab, log_x).mean(0) + log_scale  # E_z log pi_z(g_t | s_t, z), (N, T)
@@ -480,7 +490,7 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
 # ----------------------------------------------------------------------------------------------------
 # rollouts
 def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
-    return (low + (high - low) * x).numpy()
+    return (low + (high - low) * x).cpu().numpy()  # the env steps on the CPU
 
 
 @torch.no_grad()
@@ -493,11 +503,12 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
     mask alive (N, T) of the actions taken before the end and enc_len (N,), the states the encoder reads.
     """
     n, horizon, norm = args.num_trajectories, env.horizon, nets["obs_norm"]
-    raw = [torch.from_numpy(env.reset(n))]
+    device = low.device  # --device: the networks' (the env's arrays go there and the goals come back)
+    raw = [torch.from_numpy(env.reset(n)).to(device)]
     s = norm(raw[0])  # networks see normalized states
     states, xs, alive = [s], [], []
-    live = torch.ones(n)
-    u = None if args.no_u else torch.randn(n, args.dim_z)  # one u per trajectory
+    live = torch.ones(n, device=device)
+    u = None if args.no_u else torch.randn(n, args.dim_z, device=device)  # one u per trajectory
     lstm_state = None
     for _ in range(horizon):
         alive.append(live)
@@ -507,17 +518,17 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
         else:
             ab = nets["pi_s"](s, u)
         x = torch.distributions.Beta(*split_ab(ab), validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
-        raw.append(torch.from_numpy(env.step(to_action(x, low, high))))
+        raw.append(torch.from_numpy(env.step(to_action(x, low, high))).to(device))
         s = norm(raw[-1])
         states.append(s)
         xs.append(x)
-        live = live * torch.as_tensor(~env.done, dtype=torch.float32)  # 0 from the step after the end on
+        live = live * torch.as_tensor(~env.done, dtype=torch.float32, device=device)  # 0 from the step after the end on
     alive = torch.stack(alive, 1)  # (N, T)
     ended = bool((alive == 0).any())
     if args.obs_norm == "ema":  # appendix I.4: the statistics follow the data the policy visits
         raw = torch.stack(raw)  # (T + 1, N, obs)
         if ended:  # the live states only: s_0 and the state after each live action
-            raw = raw[torch.cat([torch.ones(1, n), alive.T]) > 0]
+            raw = raw[torch.cat([torch.ones(1, n, device=device), alive.T]) > 0]
         norm.update(raw, args.ema_rate)
     states = torch.stack(states, 1)  # (N, T + 1, obs), normalized
     batch = {"obs": states[:, :-1], "log_x": beta_log_x(torch.stack(xs, 1)),
@@ -528,8 +539,9 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
     if u is not None:
         batch["u"] = u
     if u is not None and not args.recompute_marginal:
-        batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
-                                                       args.num_u_samples, args.marginal_u == "pair")
+        with pointenv.autocast(device, args.bf16):
+            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
+                                                           args.num_u_samples, args.marginal_u == "pair")
     return batch
 
 
@@ -542,15 +554,15 @@ def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rn
     paths, returns = [], []
     for i in range(0, len(z), chunk):
         zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
-        path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
+        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
             if sample:
                 a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
                 x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
             else:
                 x = nets["pi_z"].mode(nets["obs_norm"](s), zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
             path.append(env.trace)  # (chunk, l, loc)
             ret += env.reward
         paths.append(np.concatenate(path, 1))
@@ -563,7 +575,7 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, *
     (metrics.evaluate_skills, the protocol every script shares); `progress` (env_steps, train_seconds) goes
     into the learning curve curve.jsonl, and env_steps also into metrics.json."""
     def rollout(z, rng, chunk):
-        return rollout_skills(nets, env, torch.from_numpy(z), low, high, args.eval_sample, rng, chunk)
+        return rollout_skills(nets, env, torch.from_numpy(z).to(low.device), low, high, args.eval_sample, rng, chunk)
 
     with torch.random.fork_rng():  # evaluation never perturbs the training random stream
         torch.manual_seed(args.seed + 10_000)
@@ -596,7 +608,7 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
     def goal_fn(z):
         @torch.no_grad()
         def goal(obs):
-            a, b = split_ab(nets["pi_z"](nets["obs_norm"](torch.as_tensor(obs)), z))
+            a, b = split_ab(nets["pi_z"](nets["obs_norm"](torch.as_tensor(obs).to(low.device)), z.to(low.device)))
             return to_action((a - 1) / (a + b - 2), low, high)  # the mode, as in the evaluation
         return goal
 
@@ -613,7 +625,7 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if args.resume:  # the saved args, with --epochs as the only change
         try:  # checkpoints from before --init and --marginal-u continue as they were trained
-            ckpt, args = pointenv.resume_args(Args, args_path, "ibol", args.epochs,
+            ckpt, args = pointenv.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
                                               defaults={"init": "torch", "marginal_u": "shared"})
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
@@ -641,7 +653,9 @@ def main(args: Args):
     low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
     log_scale = -float(torch.log(high - low).sum())
 
-    nets = make_nets(args, env)
+    device = torch.device(args.device)  # --device: networks, batch and losses; the env stays on the CPU
+    low, high = low.to(device), high.to(device)
+    nets = {k: net.to(device) for k, net in make_nets(args, env).items()}
     # One Adam over all three networks equals the authors' three Adams (its state is per parameter), and
     # one backward of loss_ez + loss_s gives each network only its own gradient (the return is detached).
     params = [p for net in nets.values() for p in net.parameters()]
@@ -653,6 +667,8 @@ def main(args: Args):
                 net.load_state_dict(ckpt["model"][k])
             optimizer.load_state_dict(ckpt["optimizer"])
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
             env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
             start = int(ckpt["epoch"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
@@ -679,10 +695,11 @@ def main(args: Args):
 
     def checkpoint(epoch):
         control.check_weights(epoch, nets)  # so the checkpoint on disk always holds finite weights
-        atomic_save({"algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
-                     "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
-                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}},
-                    ckpt_path)
+        atomic_save(pointenv.to_cpu({  # loadable without the training device
+            "algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+            "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
+            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
+                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
         control.saved(ckpt_path, epoch)
 
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
@@ -713,7 +730,8 @@ def main(args: Args):
             batch = collect(args, env, nets, low, high)
             done = epoch + 1
             for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
-                loss, info = ibol_losses(args, nets, batch, log_scale)
+                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                    loss, info = ibol_losses(args, nets, batch, log_scale)
                 control.check(done, info)  # a non-finite term stops the run before its backward pass
                 optimizer.zero_grad()
                 loss.backward()

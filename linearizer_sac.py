@@ -40,6 +40,7 @@ Left out: D'Kitty (no ROBEL for current MuJoCo).
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -70,6 +71,12 @@ class Args:
     """seed of random, numpy, torch and the envs"""
     threads: int = 1
     """torch CPU threads"""
+    device: Optional[Literal["cpu", "cuda", "mps"]] = None
+    """where the networks and their SAC updates run (default cpu); the rollouts, the replay buffer and the
+    checkpoints stay on the CPU. On --resume: the run's own device unless given"""
+    bf16: bool = False
+    """bfloat16 autocast for the SAC updates (--device cpu or cuda); it pays only on hardware with bf16
+    matrix units (benchmarks/sac_bf16.py)"""
     paper: bool = False
     """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid)"""
     epochs: Optional[int] = None
@@ -172,6 +179,10 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
     if pointenv.nonfinite_fields(args):
         fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
+    try:
+        args.device = pointenv.torch_device(args.device, args.bf16).type
+    except ValueError as e:
+        fail(str(e))
     preset = ENV_PRESETS[args.env]
     sizes = (dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048, target_update="epoch")
              if args.paper else SMALL)
@@ -241,12 +252,13 @@ class Actor(nn.Module):
 
     def forward(self, obs: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """The deterministic action tanh(mean), in env units: what the linearized env runs."""
-        mean, _ = self.net(self.inputs(obs, goal)).chunk(2, -1)
+        mean, _ = self.net(self.inputs(obs, goal)).float().chunk(2, -1)
         return torch.tanh(mean) * self.scale + self.bias
 
     def sample(self, obs: torch.Tensor, goal: torch.Tensor):
         """-> action in [-1, 1] (reparameterized) and its log-probability (with the tanh correction)."""
-        mean, log_std = self.net(self.inputs(obs, goal)).chunk(2, -1)
+        # .float(): under --bf16 only the MLP runs in bfloat16; the tanh correction needs float32 near |a| = 1
+        mean, log_std = self.net(self.inputs(obs, goal)).float().chunk(2, -1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         normal = torch.distributions.Normal(mean, log_std.exp())
         pre = normal.rsample()
@@ -262,7 +274,7 @@ class QNet(nn.Module):
         self.net = mlp(dim + goal_dim + act_dim, hidden, 1, nn.ReLU)
 
     def forward(self, obs, goal, a):
-        return self.net(torch.cat([self.inputs(obs, goal), a], -1)).squeeze(-1)
+        return self.net(torch.cat([self.inputs(obs, goal), a], -1)).float().squeeze(-1)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -456,7 +468,7 @@ def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs)
+            ckpt, args = pointenv.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -486,13 +498,16 @@ def main(args: Args):
         mean, std = ckpt["stats"]["mean"], ckpt["stats"]["std"]
     else:
         mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
+    device = torch.device(args.device)  # --device: the networks and their updates; rollouts stay on the CPU
     inputs = Inputs(mean, std, loc)
     gd = goal_dims(args, dim)
     actor = Actor(inputs, dim, len(gd), act_dim, args.hidden, low, high)
     q1, q2, q1_t, q2_t = (QNet(inputs, dim, len(gd), act_dim, args.hidden) for _ in range(4))
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
-    log_alpha = torch.tensor(math.log(args.alpha), requires_grad=True)
+    for m in (actor, q1, q2, q1_t, q2_t):  # the shared Inputs move once, with the first of them
+        m.to(device)
+    log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim  # appendix I.4: -dim(A)/2
     q_opt = torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], lr=args.lr)
     pi_opt = torch.optim.Adam(actor.net.parameters(), lr=args.lr)
@@ -521,6 +536,8 @@ def main(args: Args):
                     v[:buf_n] = ckpt["buffer"][k]
             r_mean, r_var = ckpt["reward_stats"]
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
             rng.bit_generator.state = ckpt["rng"]["numpy"]
             start = int(ckpt["epoch"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
@@ -530,16 +547,22 @@ def main(args: Args):
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)
 
+    def cpu_actor():
+        """The actor itself on the CPU, else a CPU copy: rollouts and the export run on the CPU."""
+        return actor if device.type == "cpu" else copy.deepcopy(actor).cpu()
+
     def checkpoint(epoch):
         control.check_weights(epoch, {**models, "log_alpha": log_alpha.detach()})  # never write non-finite weights
-        export_linearizer(actor, args, lin_path)
-        atomic_save({"algo": "linearizer_sac", "args": vars(args), "epoch": epoch,
-                     "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
-                     "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
-                     "buffer": None if buffer is None else {k: v[:buf_n].clone() for k, v in buffer.items()},
-                     "buffer_n": buf_n, "buffer_i": buf_i,
-                     "reward_stats": (r_mean, r_var), "stats": {"mean": mean, "std": std},
-                     "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state}}, ckpt_path)
+        export_linearizer(cpu_actor(), args, lin_path)
+        atomic_save(pointenv.to_cpu({  # loadable without the training device
+            "algo": "linearizer_sac", "args": vars(args), "epoch": epoch,
+            "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
+            "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
+            "buffer": None if buffer is None else {k: v[:buf_n].clone() for k, v in buffer.items()},
+            "buffer_n": buf_n, "buffer_i": buf_i,
+            "reward_stats": (r_mean, r_var), "stats": {"mean": mean, "std": std},
+            "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
+                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
         control.saved(ckpt_path, epoch)
 
     writer = SummaryWriter(run_dir)
@@ -555,7 +578,7 @@ def main(args: Args):
         for epoch in bar:
             a_ = args.goal_prior_beta
             goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
-            states, actions, alive = collect(envs, actor, goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
+            states, actions, alive = collect(envs, cpu_actor(), goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
             states_n = (states - mean) / std
             if args.reward == "inner":
                 rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
@@ -590,13 +613,16 @@ def main(args: Args):
                 else:
                     batch = list(flat)
                 batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
+                batch = [b.to(device) for b in batch]  # the same tensors on the CPU
                 alpha = log_alpha.exp().detach()
-                q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
+                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                    q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
                 control.check(epoch + 1, {"losses/q": q_loss.item()})  # before any backward pass
                 q_opt.zero_grad()
                 q_loss.backward()
                 q_opt.step()
-                pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
+                with pointenv.autocast(device, args.bf16):
+                    pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
                 control.check(epoch + 1, {"losses/policy": pi_loss.item()})
                 pi_opt.zero_grad()
                 pi_loss.backward()

@@ -18,7 +18,9 @@ same for the skill policies (pi_z's mode) that the skill-discovery scripts hand 
 Run control (shared so that every training script stops alike): `RunControl` turns Ctrl-C and SIGTERM
 into a stop at the next epoch boundary with a checkpoint, stops a run at its first non-finite loss and
 never lets non-finite weights into a checkpoint; `read_checkpoint` and `nonfinite_fields` serve --resume
-and the flag checks; a `LinearizedBatch` worker that dies raises `WorkerDied` with one line.
+and the flag checks; a `LinearizedBatch` worker that dies raises `WorkerDied` with one line. `torch_device`,
+`autocast` and `to_cpu` are --device and --bf16: networks and updates on the device, rollouts and
+checkpoints on the CPU.
 
 The module is kept small because it is copied along with any single script.
 """
@@ -196,16 +198,64 @@ def read_checkpoint(path: str, algo: str) -> dict:
     return ckpt
 
 
-def resume_args(args_cls, path: str, algo: str, epochs: int | None, defaults: dict | None = None):
-    """--resume: (the checkpoint, its saved args with --epochs as the only change); ValueError (one line).
-    `defaults` fill fields that older checkpoints lack."""
+def resume_args(args_cls, path: str, algo: str, epochs: int | None, defaults: dict | None = None,
+                device: str | None = None):
+    """--resume: (the checkpoint, its saved args with --epochs as the only change, and --device when
+    given: a run moves to another device, or back to the CPU); ValueError (one line). `defaults` fill
+    fields that older checkpoints lack."""
     ckpt = read_checkpoint(path, algo)
     try:
         args = args_cls(**{**(defaults or {}), **ckpt["args"]})
     except TypeError as e:
         raise ValueError(f"{path} holds args this script does not know: {e}") from None
     args.resume, args.epochs = None, epochs or args.epochs
+    if device is not None:
+        args.device = device
     return ckpt, args
+
+
+DEVICES = ("cpu", "cuda", "mps")
+
+
+def torch_device(name: str | None, bf16: bool = False):
+    """--device and --bf16 -> the torch.device of the networks and their updates; ValueError (one line) for
+    a device this machine or this torch build lacks. None is the CPU."""
+    import torch
+
+    name = name or "cpu"
+    if name not in DEVICES:
+        raise ValueError(f"unknown device {name!r}; known: {', '.join(DEVICES)}")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device cuda: no CUDA device here (torch {torch.__version__}"
+                         f"{', a CPU-only build' if torch.version.cuda is None else ''})")
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise ValueError("--device mps: no Apple MPS device here")
+    if bf16 and name == "mps":
+        raise ValueError("--bf16 runs on --device cpu or cuda (bfloat16 autocast), not on --device mps")
+    return torch.device(name)
+
+
+def autocast(device, bf16: bool):
+    """The context of the network updates: bfloat16 autocast on the device with --bf16 (the matrix products
+    in bf16, the weights, optimizer state and loss reductions in float32), a no-op without it."""
+    import torch
+
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16)
+
+
+def to_cpu(obj):
+    """obj (state dicts, optimizer states, nested dicts, lists and tuples) with every tensor on the CPU: what
+    a checkpoint holds, so that it loads on a machine without the training device. CPU tensors are returned
+    as they are."""
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        return obj.cpu()
+    if isinstance(obj, dict):
+        return type(obj)((k, to_cpu(v)) for k, v in obj.items())
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(to_cpu(v) for v in obj)
+    return obj
 
 
 class RunControl:
@@ -298,10 +348,24 @@ def load_linearizer(path: str, env_name: str | None = None):
     policy(obs (B, D) raw, goal (B, G) in [-1, 1]) -> deterministic action (B, A) in the env's units;
     meta: env, macro_step, loc_dims, obs_dim, act_dim, goal_dims (the state dims g spans; goal (B, G)).
     """
-    import torch
-
     if not os.path.isfile(path):
         raise ValueError(f"{path} is not a linearizer checkpoint (no such file)")
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_ino, st.st_mtime_ns, st.st_size)  # a rewritten file is read again
+    if key not in _LINEARIZERS:  # torch.export.load takes seconds; a script asks for the same file 2-3 times
+        _LINEARIZERS[key] = _load_linearizer(path)
+    policy, meta = _LINEARIZERS[key]
+    if env_name is not None and meta.get("env") != env_name:
+        raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
+    return policy, dict(meta)
+
+
+_LINEARIZERS = {}  # (real path, inode, mtime, size) -> (policy, meta): each file is deserialized once per process
+
+
+def _load_linearizer(path: str):
+    import torch
+
     extra = {"meta.json": ""}
     log = logging.getLogger("torch.export")  # it logs a traceback before falling back to another format
     level = log.level
@@ -313,8 +377,6 @@ def load_linearizer(path: str, env_name: str | None = None):
         raise ValueError(f"{path} is not a linearizer checkpoint ({type(e).__name__})") from None
     finally:
         log.setLevel(level)
-    if env_name is not None and meta.get("env") != env_name:
-        raise ValueError(f"{path} is a linearizer for {meta.get('env')!r}, not for {env_name!r}")
     return policy, meta
 
 
@@ -350,10 +412,10 @@ def export_skill_policy(pi, norm, keep, low, high, meta: dict, path: str):
     class SkillPolicy(torch.nn.Module):
         def __init__(self):
             super().__init__()
-            self.pi, self.norm = copy.deepcopy(pi).eval(), copy.deepcopy(norm).eval()
+            self.pi, self.norm = copy.deepcopy(pi).cpu().eval(), copy.deepcopy(norm).cpu().eval()  # --device
             self.register_buffer("keep", torch.as_tensor(list(keep), dtype=torch.long))
-            self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32).clone())
-            self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32).clone())
+            self.register_buffer("low", torch.as_tensor(low, dtype=torch.float32).cpu().clone())
+            self.register_buffer("high", torch.as_tensor(high, dtype=torch.float32).cpu().clone())
 
         def forward(self, obs, z):
             s = self.norm(obs).index_select(-1, self.keep)

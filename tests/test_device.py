@@ -1,0 +1,84 @@
+"""Issue 16: --device and --bf16 (CPU only here): the CPU run is the run without the flag, bit for bit; a
+device this machine lacks is one line and exit 2 before any run directory exists; a --bf16 checkpoint
+loads and resumes; --resume --device moves a run; bf16 rounds only the matrix products."""
+
+import json
+import re
+
+import pytest
+import torch
+
+import linearizer_sac as L
+import pointenv
+from conftest import TINY_LIN, run
+
+LACKING = [d for d, ok in (("cuda", torch.cuda.is_available()), ("mps", torch.backends.mps.is_available())) if not ok]
+
+
+def _same_weights(a, b):
+    ma, mb = (torch.load(p, weights_only=True)["model"]["actor"] for p in (a, b))
+    return ma.keys() == mb.keys() and all(torch.equal(ma[k], mb[k]) for k in ma)
+
+
+def test_device_cpu_is_the_default_run_bit_for_bit(tiny_linearizer, tmp_path):
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
+        "--device", "cpu", "--run-dir", "b", cwd=tmp_path)  # the flags of the tiny_linearizer fixture
+    assert (tiny_linearizer / "metrics.json").read_bytes() == (tmp_path / "b" / "metrics.json").read_bytes()
+    assert _same_weights(tiny_linearizer / "checkpoint.pt", tmp_path / "b" / "checkpoint.pt")
+    assert json.loads((tiny_linearizer / "args.json").read_text())["device"] == "cpu"
+
+
+@pytest.mark.skipif(not LACKING, reason="this machine has every device")
+@pytest.mark.parametrize("flags", [["--device", LACKING[0] if LACKING else "cuda"],
+                                   ["--device", "mps", "--bf16"]])
+def test_a_device_this_machine_lacks_is_one_line(tmp_path, flags):
+    proc = run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, *flags, "--run-dir", "r", cwd=tmp_path, check=False)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and f"--device {flags[1]}" in proc.stderr, proc.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_bf16_checkpoint_loads_and_resumes_also_on_another_device(tmp_path):
+    run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--bf16", "--run-dir", "r", cwd=tmp_path)
+    path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["args"]["bf16"] and ckpt["epoch"] == 2
+    assert all(v.dtype == torch.float32 for v in ckpt["model"]["actor"].values() if v.is_floating_point())
+    pointenv.load_linearizer(str(tmp_path / "r" / "linearizer.pt2"), "Ant")  # the export is a float32 program
+    moved = LACKING[0] if LACKING else None
+    if moved:  # a run saved on a device this machine lacks: one line, then it resumes here with --device cpu
+        ckpt["args"]["device"] = moved
+        torch.save(ckpt, path)
+        proc = run("linearizer_sac.py", "--resume", path, "--epochs", "3", cwd=tmp_path, check=False)
+        assert proc.returncode == 2 and f"--device {moved}" in proc.stderr and "Traceback" not in proc.stderr
+    run("linearizer_sac.py", "--resume", path, "--epochs", "3", "--device", "cpu", cwd=tmp_path)
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["epoch"] == 3 and ckpt["args"]["device"] == "cpu" and ckpt["args"]["bf16"]
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["epoch"] == 3
+
+
+def test_bf16_rounds_only_the_matrix_products():
+    """On the same weights and inputs, the bf16 forward differs from float32 by bf16's rounding (a few parts
+    in a thousand), and its outputs and log-probabilities are float32 (the tanh correction needs it)."""
+    torch.manual_seed(0)
+    inputs = L.Inputs(torch.zeros(29), torch.ones(29), (0, 1))
+    actor = L.Actor(inputs, 29, 29, 8, 64, -torch.ones(8).numpy(), torch.ones(8).numpy())
+    q = L.QNet(inputs, 29, 29, 8, 64)
+    obs, goal = torch.randn(256, 29), torch.rand(256, 29) * 2 - 1
+    out = {}
+    for bf16 in (False, True):
+        torch.manual_seed(1)
+        with pointenv.autocast(torch.device("cpu"), bf16):
+            a, logp = actor.sample(obs, goal)
+            out[bf16] = (a, logp, q(obs, goal, a))
+    for x32, x16 in zip(out[False], out[True]):
+        assert x16.dtype == torch.float32
+        assert 0 < (x16 - x32).abs().max() < 0.05 * x32.abs().max()
+    assert (out[True][1] - out[False][1]).abs().max() < 0.05  # log pi: no blow-up of log(1 - a^2) near |a| = 1
+
+
+def test_the_bf16_benchmark_prints_both_rates(tmp_path):
+    out = run("benchmarks/sac_bf16.py", "--hidden", "32", "--batch", "64", "--threads", "1", "--seconds", "0.05",
+              "--rounds", "1", cwd=tmp_path).stdout
+    rates = [float(r) for r in re.findall(r"^SAC gradient steps/s, .*(?:float32|autocast) *: +([0-9.]+)", out, re.M)]
+    assert len(rates) == 2 and all(r > 0 for r in rates), out
