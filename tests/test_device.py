@@ -5,6 +5,7 @@ loads and resumes; --resume --device moves a run; bf16 rounds only the matrix pr
 import json
 import re
 
+import numpy as np
 import pytest
 import torch
 
@@ -82,3 +83,18 @@ def test_the_bf16_benchmark_prints_both_rates(tmp_path):
               "--rounds", "1", cwd=tmp_path).stdout
     rates = [float(r) for r in re.findall(r"^SAC gradient steps/s, .*(?:float32|autocast) *: +([0-9.]+)", out, re.M)]
     assert len(rates) == 2 and all(r > 0 for r in rates), out
+
+
+def test_workers_sets_the_number_of_processes_that_step_mujoco(workers=3):
+    """--workers N of ibol.py, the baselines and downstream.py is the LinearizedBatch's process count: each
+    worker steps its share of the envs (1 worker: every other MuJoCo test)."""
+    batch = pointenv.LinearizedBatch("Ant", None, seed=0, workers=workers, macro_step=2)
+    try:
+        assert len(batch._procs) == workers and all(p.is_alive() for p in batch._procs)
+        obs = batch.reset(6)
+        assert obs.shape == (6, 29) and [len(i) for i in batch._split] == [6 // workers] * workers
+        batch.step(np.zeros((6, 29), np.float32))
+        assert batch.trace.shape == (6, 2, 2)
+    finally:
+        batch.close()
+    assert not batch._procs
