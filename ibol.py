@@ -44,6 +44,8 @@ sizes (width 512, 64 trajectories, lr 1e-4, 1e4 epochs) come with --paper:
 The small MuJoCo default trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (see PRESETS);
 --capture-video adds skills.gif, 8 skills rendered headless (MUJOCO_GL=egl).
 Downstream tasks (appendix I.5): downstream.py, on the skill_policy.pt2 written beside checkpoint.pt.
+--device cuda (or mps) puts the networks, the losses and the marginal on a GPU, the envs staying on the CPU;
+--bf16 autocasts their matrix products to bfloat16 (it pays only on hardware with bf16 units).
 """
 
 from __future__ import annotations

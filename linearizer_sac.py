@@ -35,6 +35,9 @@ a 29-d goal x-y is 2 of the 29 terms of the reward: in 30 minutes that agent did
 (coverage 0.77 of random actions). --goal-dims all restores the paper's goal space.
 Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
 Optional video: --capture-video writes goals.gif, the figure's 8 goals rendered headless (MUJOCO_GL=egl).
+--device cuda (or mps) runs the networks and the SAC updates on a GPU (rollouts, buffer and checkpoints stay
+on the CPU); --bf16 autocasts their matrix products to bfloat16 (benchmarks/sac_bf16.py: slower on CPUs
+without bf16 units).
 Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
 
