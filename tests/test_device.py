@@ -74,7 +74,7 @@ def test_bf16_rounds_only_the_matrix_products():
             out[bf16] = (a, logp, q(obs, goal, a))
     for x32, x16 in zip(out[False], out[True]):
         assert x16.dtype == torch.float32
-        assert 0 < (x16 - x32).abs().max() < 0.05 * x32.abs().max()
+        assert 0 < (x16 - x32).abs().max() < 0.02 * x32.abs().max()  # measured: 0.14-0.51 %
     assert (out[True][1] - out[False][1]).abs().max() < 0.05  # log pi: no blow-up of log(1 - a^2) near |a| = 1
 
 
