@@ -25,6 +25,10 @@ On a linearizer (DADS-L, appendix I.4: width 512, lr 1e-4 with --paper):
 --xyo hides the location dims from the policy and the Q functions, and the skill dynamics reads and
 predicts only them (the x-y prior of Sharma et al. 2020, appendix I.2 and figure 7).
 
+--device cuda (or mps) runs the networks and their updates on a GPU (the envs, the replay buffer and the
+checkpoints stay on the CPU); --bf16 autocasts their matrix products to bfloat16 (benchmarks/sac_bf16.py:
+slower on CPUs without bf16 units).
+
 The run directory is that of ibol.py (args.json, TensorBoard, checkpoint.pt, eval_samples.npz,
 metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` compares them.
 """
@@ -38,7 +42,7 @@ import random
 import sys
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -76,6 +80,12 @@ class Args:
     """seed of random, numpy, torch and the env"""
     threads: int = 1
     """torch CPU threads (width-32 networks run faster on one)"""
+    device: Optional[Literal["cpu", "cuda", "mps"]] = None
+    """where the networks and their updates run (default cpu); the envs step on the CPU, the replay buffer and the
+    checkpoints stay there. On --resume: the run's own device unless given"""
+    bf16: bool = False
+    """bfloat16 autocast for the network updates (--device cpu or cuda); it pays only on hardware with bf16
+    matrix units (benchmarks/sac_bf16.py)"""
     epochs: Optional[int] = None
     """training epochs (default: the env preset; appendix J trains 5e3 on PointEnv)"""
     num_trajectories: Optional[int] = None
@@ -154,6 +164,10 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
     if pointenv.nonfinite_fields(args):
         fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
+    try:
+        args.device = pointenv.torch_device(args.device, args.bf16).type
+    except ValueError as e:
+        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -214,7 +228,7 @@ class BetaPolicy(nn.Module):
         self.net = mlp(obs_dim + dim_z, hidden, 2 * act_dim, nn.Tanh)
 
     def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return F.softplus(self.net(torch.cat([s, z], -1))) + 1.05
+        return F.softplus(self.net(torch.cat([s, z], -1)).float()) + 1.05  # float32 under --bf16: lgamma needs it
 
     def sample(self, s, z):
         """-> x in (0, 1) (reparameterized) and log pi of the action 2x - 1 in [-1, 1]."""
@@ -234,7 +248,7 @@ class QNet(nn.Module):
         self.net = mlp(obs_dim + dim_z + act_dim, hidden, 1, nn.ReLU)
 
     def forward(self, s, z, x):
-        return self.net(torch.cat([s, z, 2 * x - 1], -1)).squeeze(-1)
+        return self.net(torch.cat([s, z, 2 * x - 1], -1)).float().squeeze(-1)
 
 
 class SkillDynamics(nn.Module):
@@ -255,7 +269,8 @@ class SkillDynamics(nn.Module):
 
     def _log_prob(self, hs: torch.Tensor, hz: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         h = torch.relu(self.fc2(torch.relu(hs + hz)))
-        return mixture_log_prob(self.logits(h), self.means(h).unflatten(-1, (self.components, -1)), target)
+        return mixture_log_prob(self.logits(h).float(), self.means(h).float().unflatten(-1, (self.components, -1)),
+                                target.float())  # float32 under --bf16
 
     def log_prob(self, s: torch.Tensor, z: torch.Tensor, ds: torch.Tensor) -> torch.Tensor:
         """s (N, D), z (N, d), ds (N, D) -> log q(ds_normalized | s, z) (N,)."""
@@ -278,7 +293,7 @@ def dads_reward(dyn: SkillDynamics, s: torch.Tensor, z: torch.Tensor, ds: torch.
     was_training = dyn.training
     dyn.eval()
     log_q = dyn.log_prob(s, z, ds)  # (N,)
-    log_alt = dyn.log_prob_alternatives(s, torch.randn(num_alt, z.shape[-1]), ds)  # (N, L)
+    log_alt = dyn.log_prob_alternatives(s, torch.randn(num_alt, z.shape[-1], device=z.device), ds)  # (N, L)
     diff = (log_alt - log_q[:, None]).clamp(-50, 50)
     dyn.train(was_training)
     return math.log(num_alt + 1) - torch.log1p(diff.exp().sum(-1))
@@ -331,25 +346,25 @@ def export_skill_policy(args: Args, env, pi, norm, low, high, epoch: int, run_di
 
 
 def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
-    return (low + (high - low) * x).numpy()
+    return (low + (high - low) * x).cpu().numpy()  # the env steps on the CPU
 
 
 @torch.no_grad()
 def collect(args, env, pi, norm, low, high):
     """args.num_trajectories trajectories with the stochastic policy -> raw states (N, T+1, obs), skills
     (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination)."""
-    n = args.num_trajectories
-    s = torch.from_numpy(env.reset(n))
-    z = torch.randn(n, args.dim_z)
+    n, device = args.num_trajectories, low.device  # --device: the networks' (the env's arrays go there)
+    s = torch.from_numpy(env.reset(n)).to(device)
+    z = torch.randn(n, args.dim_z, device=device)
     states, xs, alive = [s], [], []
-    live = torch.ones(n)
+    live = torch.ones(n, device=device)
     for _ in range(env.horizon):
         x, _ = pi.sample(views(args, env, norm, s)[0], z)
-        s = torch.from_numpy(env.step(to_action(x, low, high)))
+        s = torch.from_numpy(env.step(to_action(x, low, high))).to(device)
         states.append(s)
         xs.append(x)
         alive.append(live.clone())
-        live = live * torch.as_tensor(~env.done, dtype=torch.float32)  # PointBatch and LinearizedBatch
+        live = live * torch.as_tensor(~env.done, dtype=torch.float32, device=device)  # PointBatch and LinearizedBatch
     return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
 
 
@@ -360,12 +375,12 @@ def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
     paths, returns = [], []
     for i in range(0, len(z), chunk):
         zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
-        path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
+        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
             obs = views(args, env, norm, s)[0]
             x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
             path.append(env.trace)
             ret += env.reward
         paths.append(np.concatenate(path, 1))
@@ -377,7 +392,7 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
     """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills: the same protocol as ibol.py's)."""
     def rollout(z, rng, chunk):
-        return rollout_skills(args, env, pi, norm, torch.from_numpy(z), low, high, rng, chunk)
+        return rollout_skills(args, env, pi, norm, torch.from_numpy(z).to(low.device), low, high, rng, chunk)
 
     with torch.random.fork_rng():
         torch.manual_seed(args.seed + 10_000)
@@ -396,7 +411,7 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "dads", args.epochs)
+            ckpt, args = pointenv.resume_args(Args, ckpt_in, "dads", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -419,7 +434,8 @@ def main(args: Args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     env.action_space.seed(args.seed)
-    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
+    device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
+    low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
@@ -433,14 +449,17 @@ def main(args: Args):
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
     dyn = SkillDynamics(dyn_dim, args.dim_z, args.hidden, args.components)
-    log_alpha = torch.tensor(math.log(args.alpha), requires_grad=True)
+    for m in (norm, pi, q1, q2, q1_t, q2_t, dyn):
+        m.to(device)
+    log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim
     q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr)
     pi_opt = torch.optim.Adam(pi.parameters(), lr=args.lr)
     d_opt = torch.optim.Adam(dyn.parameters(), lr=args.lr)
     a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
 
-    # the buffer keeps raw states, so the (EMA) normalization in use applies at every update
+    # the buffer keeps raw states, so the (EMA) normalization in use applies at every update; it stays on
+    # the CPU (--device: each minibatch moves)
     buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
               (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
     buf_n = buf_i = 0
@@ -460,6 +479,8 @@ def main(args: Args):
             for k, v in buffer.items():
                 v[:buf_n] = ckpt["buffer"][k]
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
             env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
             start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
@@ -477,11 +498,13 @@ def main(args: Args):
 
     def checkpoint(epoch):
         control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
-        atomic_save({"algo": "dads", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
-                     "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
-                     "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
-                     "buffer": {k: v[:buf_n].clone() for k, v in buffer.items()}, "buffer_n": buf_n, "buffer_i": buf_i,
-                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}}, ckpt_path)
+        atomic_save(pointenv.to_cpu({  # loadable without the training device
+            "algo": "dads", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+            "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
+            "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
+            "buffer": {k: v[:buf_n].clone() for k, v in buffer.items()}, "buffer_n": buf_n, "buffer_i": buf_i,
+            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
+                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
         control.saved(ckpt_path, epoch)
 
     def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
@@ -501,10 +524,10 @@ def main(args: Args):
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
             if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
                 ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
-                norm.update(states[torch.cat([torch.ones(len(z), 1), alive], 1) > 0] if ended else states,
+                norm.update(states[torch.cat([torch.ones_like(alive[:, :1]), alive], 1) > 0] if ended else states,
                             args.ema_rate)
             horizon = xs.shape[1]
-            done = torch.zeros(len(z), horizon)  # terminations only: the time limit is not terminal
+            done = torch.zeros(len(z), horizon, device=device)  # terminations only: the time limit is not terminal
             done[:, :-1] = alive[:, :-1] - alive[:, 1:]
             keep = alive.reshape(-1) > 0
             new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
@@ -513,11 +536,11 @@ def main(args: Args):
             m = int(keep.sum())
             idx = (torch.arange(m) + buf_i) % args.buffer_size
             for k, v in new.items():
-                buffer[k][idx] = v[keep]
+                buffer[k][idx] = v[keep].cpu()
             buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
 
             def minibatch(j):
-                b = {k: v[j] for k, v in buffer.items()}
+                b = {k: v[j].to(device) for k, v in buffer.items()}
                 b["done"] = b["done"].squeeze(-1)
                 b["pi_obs"], b["dyn_obs"] = views(args, env, norm, b["obs"])
                 b["pi_next"], dyn_next = views(args, env, norm, b["next"])
@@ -527,7 +550,8 @@ def main(args: Args):
             done_epochs = epoch + 1
             for _ in range(args.dynamics_steps):  # skill dynamics: maximize log q(ds | s, z), BatchNorm in train mode
                 b = minibatch(torch.randint(0, buf_n, (args.batch_size,)))
-                d_loss = -dyn.log_prob(b["dyn_obs"], b["z"], b["dyn_ds"]).mean()
+                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                    d_loss = -dyn.log_prob(b["dyn_obs"], b["z"], b["dyn_ds"]).mean()
                 control.check(done_epochs, {"losses/dynamics": d_loss.item()})  # before any backward pass
                 d_opt.zero_grad()
                 d_loss.backward()
@@ -537,18 +561,21 @@ def main(args: Args):
             # up to the draw of the z_l), in chunks of one minibatch.
             idx = torch.randint(0, buf_n, (args.grad_steps, args.batch_size))
             rows, where = torch.unique(idx, return_inverse=True)
-            rewards = torch.cat([dads_reward(dyn, b["dyn_obs"], b["z"], b["dyn_ds"], args.num_prior_samples)
-                                 for b in map(minibatch, rows.split(args.batch_size))])
+            with pointenv.autocast(device, args.bf16):
+                rewards = torch.cat([dads_reward(dyn, b["dyn_obs"], b["z"], b["dyn_ds"], args.num_prior_samples)
+                                     for b in map(minibatch, rows.split(args.batch_size))])
             for step in range(args.grad_steps):
                 b = minibatch(idx[step])
                 reward = rewards[where[step]]
                 alpha = log_alpha.exp().detach()
-                q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
+                with pointenv.autocast(device, args.bf16):
+                    q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
                 control.check(done_epochs, {"losses/q": q_loss.item()})
                 q_opt.zero_grad()
                 q_loss.backward()
                 q_opt.step()
-                pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
+                with pointenv.autocast(device, args.bf16):
+                    pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
                 control.check(done_epochs, {"losses/policy": pi_loss.item()})
                 pi_opt.zero_grad()
                 pi_loss.backward()

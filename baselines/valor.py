@@ -23,6 +23,10 @@ On a linearizer (VALOR-L; small preset lr 1e-3, width 64; appendix I.4's width 5
     python baselines/valor.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
 --xyo hides the location dims from the policy and gives them alone to the decoder (appendix I.2, figure 7).
 
+--device cuda (or mps) runs the networks and their updates on a GPU (the envs and the checkpoints stay
+on the CPU); --bf16 autocasts their matrix products to bfloat16 (benchmarks/sac_bf16.py: slower on CPUs
+without bf16 units).
+
 The run directory is that of ibol.py (args.json, TensorBoard, checkpoint.pt, eval_samples.npz,
 metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` compares them.
 """
@@ -36,7 +40,7 @@ import random
 import sys
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -74,6 +78,12 @@ class Args:
     """seed of random, numpy, torch and the env"""
     threads: int = 1
     """torch CPU threads (width-32 networks run faster on one)"""
+    device: Optional[Literal["cpu", "cuda", "mps"]] = None
+    """where the networks and their updates run (default cpu); the envs step on the CPU and the
+    checkpoints stay there. On --resume: the run's own device unless given"""
+    bf16: bool = False
+    """bfloat16 autocast for the network updates (--device cpu or cuda); it pays only on hardware with bf16
+    matrix units (benchmarks/sac_bf16.py)"""
     epochs: Optional[int] = None
     """training epochs (default: the env preset; appendix J trains 5e3 on PointEnv)"""
     num_trajectories: Optional[int] = None
@@ -146,6 +156,10 @@ def resolve_args(args: Args) -> Args:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
     if pointenv.nonfinite_fields(args):
         fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
+    try:
+        args.device = pointenv.torch_device(args.device, args.bf16).type
+    except ValueError as e:
+        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
@@ -205,7 +219,7 @@ class BetaPolicy(nn.Module):
         self.net = mlp(obs_dim + dim_z, hidden, 2 * act_dim, nn.Tanh)
 
     def forward(self, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        return F.softplus(self.net(torch.cat([s, z], -1))) + 1.05
+        return F.softplus(self.net(torch.cat([s, z], -1)).float()) + 1.05  # float32 under --bf16: lgamma needs it
 
     def sample(self, s, z):
         """-> x in (0, 1) (reparameterized) and log pi of the action 2x - 1 in [-1, 1]."""
@@ -237,10 +251,10 @@ class TrajectoryEncoder(nn.Module):
         if lengths is None:
             h = self.lstm(states)[0].mean(1)
         else:
-            packed = nn.utils.rnn.pack_padded_sequence(states, lengths, batch_first=True, enforce_sorted=False)
+            packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True, enforce_sorted=False)
             h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
             h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)
-        return self.mean(h), self.log_std(h).exp()
+        return self.mean(h).float(), self.log_std(h).float().exp()  # float32 under --bf16
 
 
 def log_normal(x, mean, std):
@@ -295,25 +309,25 @@ def export_skill_policy(args: Args, env, pi, norm, low, high, epoch: int, run_di
 
 
 def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
-    return (low + (high - low) * x).numpy()
+    return (low + (high - low) * x).cpu().numpy()  # the env steps on the CPU
 
 
 @torch.no_grad()
 def collect(args, env, pi, norm, low, high):
     """args.num_trajectories trajectories with the stochastic policy -> raw states (N, T+1, obs), skills
     (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination)."""
-    n = args.num_trajectories
-    s = torch.from_numpy(env.reset(n))
-    z = torch.randn(n, args.dim_z)
+    n, device = args.num_trajectories, low.device  # --device: the networks' (the env's arrays go there)
+    s = torch.from_numpy(env.reset(n)).to(device)
+    z = torch.randn(n, args.dim_z, device=device)
     states, xs, alive = [s], [], []
-    live = torch.ones(n)
+    live = torch.ones(n, device=device)
     for _ in range(env.horizon):
         x, _ = pi.sample(views(args, env, norm, s)[0], z)
-        s = torch.from_numpy(env.step(to_action(x, low, high)))
+        s = torch.from_numpy(env.step(to_action(x, low, high))).to(device)
         states.append(s)
         xs.append(x)
         alive.append(live.clone())
-        live = live * torch.as_tensor(~env.done, dtype=torch.float32)  # PointBatch and LinearizedBatch
+        live = live * torch.as_tensor(~env.done, dtype=torch.float32, device=device)  # PointBatch and LinearizedBatch
     return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
 
 
@@ -324,12 +338,12 @@ def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
     paths, returns = [], []
     for i in range(0, len(z), chunk):
         zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng))
-        path, ret = [s[:, None, list(env.loc_dims)].numpy()], np.zeros(len(zc))
+        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
+        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
         for _ in range(env.horizon):
             obs = views(args, env, norm, s)[0]
             x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high)))
+            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
             path.append(env.trace)
             ret += env.reward
         paths.append(np.concatenate(path, 1))
@@ -341,7 +355,7 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
     """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills: the same protocol as ibol.py's)."""
     def rollout(z, rng, chunk):
-        return rollout_skills(args, env, pi, norm, torch.from_numpy(z), low, high, rng, chunk)
+        return rollout_skills(args, env, pi, norm, torch.from_numpy(z).to(low.device), low, high, rng, chunk)
 
     with torch.random.fork_rng():
         torch.manual_seed(args.seed + 10_000)
@@ -360,7 +374,7 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "valor", args.epochs)
+            ckpt, args = pointenv.resume_args(Args, ckpt_in, "valor", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -383,7 +397,8 @@ def main(args: Args):
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     env.action_space.seed(args.seed)
-    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
+    device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
+    low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
     if env.horizon % args.decoder_stride:
         env.close()
@@ -396,6 +411,8 @@ def main(args: Args):
     pi_dim, dec_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
     pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
     decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
+    for m in (norm, pi, decoder):
+        m.to(device)
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
 
     models = {"pi": pi, "decoder": decoder, "obs_norm": norm}
@@ -407,6 +424,8 @@ def main(args: Args):
                 m.load_state_dict(ckpt["model"][k])
             optimizer.load_state_dict(ckpt["optimizer"])
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
             env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
             start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
@@ -424,10 +443,11 @@ def main(args: Args):
 
     def checkpoint(epoch):
         control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
-        atomic_save({"algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
-                     "model": {k: m.state_dict() for k, m in models.items()},
-                     "optimizer": optimizer.state_dict(),
-                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state}}, ckpt_path)
+        atomic_save(pointenv.to_cpu({  # loadable without the training device
+            "algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+            "model": {k: m.state_dict() for k, m in models.items()}, "optimizer": optimizer.state_dict(),
+            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
+                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
         control.saved(ckpt_path, epoch)
 
     def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
@@ -447,7 +467,7 @@ def main(args: Args):
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
             ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
             if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
-                norm.update(states[torch.cat([torch.ones(len(z), 1), alive], 1) > 0] if ended else states,
+                norm.update(states[torch.cat([torch.ones_like(alive[:, :1]), alive], 1) > 0] if ended else states,
                             args.ema_rate)
             pi_obs, dec_obs = views(args, env, norm, states)
             batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
@@ -455,7 +475,8 @@ def main(args: Args):
                 batch["dec_len"] = alive.sum(1).long() // args.decoder_stride + 1
             done_epochs = epoch + 1
             for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
-                loss, info = valor_losses(args, pi, decoder, batch)
+                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                    loss, info = valor_losses(args, pi, decoder, batch)
                 control.check(done_epochs, info)  # a non-finite term stops the run before its backward pass
                 optimizer.zero_grad()
                 loss.backward()
