@@ -36,6 +36,9 @@ distance paid at step 200; AntMultiGoals: the mean of its 4 paid distances).
     python downstream.py --task AntGoal --controller random  # the random-z reference
     python downstream.py --task CheetahGoal --skills RUN/skill_policy.pt2 --linearizer RUN_LIN/linearizer.pt2
 
+--device cuda (or mps) runs the meta-controller's networks and updates on a GPU (the envs, the skill policy,
+the replay buffer and the checkpoints stay on the CPU); --bf16 autocasts their matrix products to bfloat16.
+
 The run directory holds args.json, TensorBoard events, curve.jsonl (one line per logged epoch: env steps,
 return, final distance), checkpoint.pt (--resume) and metrics.json.
 """
@@ -49,7 +52,7 @@ import random
 import sys
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Literal, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -96,6 +99,12 @@ class Args:
     exp_name: str = "downstream"
     seed: int = 1
     threads: int = 1
+    device: Optional[Literal["cpu", "cuda", "mps"]] = None
+    """where the meta-controller's networks and updates run (default cpu); the envs and the skill policy run
+    on the CPU, the replay buffer and the checkpoints stay there. On --resume: the run's own device unless given"""
+    bf16: bool = False
+    """bfloat16 autocast for the updates (--device cpu or cuda); it pays only on hardware with bf16 matrix
+    units (benchmarks/sac_bf16.py)"""
     workers: int = 2
     """worker processes stepping MuJoCo"""
     epochs: Optional[int] = None
@@ -149,6 +158,10 @@ def resolve_args(args: Args) -> Args:
     bad = pointenv.nonfinite_fields(args)
     if bad:
         fail(f"{', '.join(bad)} must be finite")
+    try:
+        args.device = pointenv.torch_device(args.device, args.bf16).type
+    except ValueError as e:
+        fail(str(e))
     for k in ("epochs", "trajectories", "grad_steps", "hidden", "threads", "workers", "smooth", "log_every",
               "checkpoint_every"):
         if getattr(args, k) < 1:
@@ -250,7 +263,7 @@ class TanhGaussian(nn.Module):
 
     def forward(self, o: torch.Tensor):
         """o (B, obs) -> a (B, d) reparameterized, log pi(a | o) (B,) with the tanh correction."""
-        mu, log_std = self.net(o).chunk(2, -1)
+        mu, log_std = self.net(o).float().chunk(2, -1)  # float32 under --bf16: the tanh correction needs it
         std = log_std.clamp(-5.0, 2.0).exp()
         u = mu + std * torch.randn_like(mu)
         log_p = (-0.5 * ((u - mu) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
@@ -264,7 +277,7 @@ class QNet(nn.Module):
         self.net = mlp(obs_dim + act_dim, hidden, 1, nn.ReLU)
 
     def forward(self, o, a):
-        return self.net(torch.cat([o, a], -1)).squeeze(-1)
+        return self.net(torch.cat([o, a], -1)).float().squeeze(-1)
 
 
 def q_loss(args: Args, nets: dict, batch: dict) -> torch.Tensor:
@@ -318,7 +331,7 @@ def collect(args: Args, env, task: GoalTask, nets: dict, skills, dim: int, rng: 
         if args.controller == "random":
             a = torch.empty(n, dim).uniform_(-1.0, 1.0)  # z = 2 a uniform in [-2, 2]^d
         else:
-            a = nets["pi"](o)[0]
+            a = nets["pi"](o.to(args.device))[0].cpu()  # --device: the controller's; the env steps on the CPU
         r_meta = np.zeros(n)
         for _ in range(hold):
             if args.controller == "goal":
@@ -367,7 +380,7 @@ def main(args: Args):
     ckpt, args_path = None, args.resume
     if args.resume:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, args_path, "downstream", args.epochs)
+            ckpt, args = pointenv.resume_args(Args, args_path, "downstream", args.epochs, device=args.device)
         except ValueError as e:
             fail(str(e))
         run_dir = os.path.dirname(os.path.abspath(args_path))
@@ -395,6 +408,9 @@ def main(args: Args):
     nets["q1_targ"], nets["q2_targ"] = QNet(obs_dim, dim, args.hidden), QNet(obs_dim, dim, args.hidden)
     nets["q1_targ"].load_state_dict(nets["q1"].state_dict())
     nets["q2_targ"].load_state_dict(nets["q2"].state_dict())
+    device = torch.device(args.device)  # --device: the networks and their updates
+    for net in nets.values():
+        net.to(device)
     opt_pi = torch.optim.Adam(nets["pi"].parameters(), lr=args.lr)
     opt_q = torch.optim.Adam([*nets["q1"].parameters(), *nets["q2"].parameters()], lr=args.lr)
     start, history = 0, []  # history: (epoch mean return, epoch mean final distance) of every epoch
@@ -406,6 +422,8 @@ def main(args: Args):
             opt_pi.load_state_dict(ckpt["optimizer"]["pi"])
             opt_q.load_state_dict(ckpt["optimizer"]["q"])
             torch.set_rng_state(ckpt["rng"]["torch"])
+            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
+                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
             env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
             rng.bit_generator.state = ckpt["rng"]["goals"]
             start, history = int(ckpt["epoch"]), [tuple(h) for h in ckpt["history"]]
@@ -426,11 +444,13 @@ def main(args: Args):
 
     def checkpoint(epoch):
         control.check_weights(epoch, nets)
-        atomic_save({"algo": "downstream", "args": vars(args), "epoch": epoch, "history": history, "buffer": buffer,
-                     "model": {k: n.state_dict() for k, n in nets.items()},
-                     "optimizer": {"pi": opt_pi.state_dict(), "q": opt_q.state_dict()},
-                     "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
-                             "goals": rng.bit_generator.state}}, ckpt_path)
+        atomic_save(pointenv.to_cpu({  # loadable without the training device
+            "algo": "downstream", "args": vars(args), "epoch": epoch, "history": history, "buffer": buffer,
+            "model": {k: n.state_dict() for k, n in nets.items()},
+            "optimizer": {"pi": opt_pi.state_dict(), "q": opt_q.state_dict()},
+            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
+                    "goals": rng.bit_generator.state,
+                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
         control.saved(ckpt_path, epoch)
 
     steps_per_epoch = args.trajectories * env.horizon * env.macro_step
@@ -451,12 +471,15 @@ def main(args: Args):
                     if args.minibatch and args.minibatch < len(batch["obs"]):
                         idx = torch.randint(len(batch["obs"]), (args.minibatch,))
                         mb = {k: v[idx] for k, v in batch.items()}
-                    loss_q = q_loss(args, nets, mb)
+                    mb = {k: v.to(device) for k, v in mb.items()}  # the buffer stays on the CPU
+                    with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                        loss_q = q_loss(args, nets, mb)
                     control.check(done, {"losses/q": loss_q.item()})  # a non-finite loss stops the run
                     opt_q.zero_grad()
                     loss_q.backward()
                     opt_q.step()
-                    loss_pi, log_pi = pi_loss(args, nets, mb)  # on the updated critics
+                    with pointenv.autocast(device, args.bf16):
+                        loss_pi, log_pi = pi_loss(args, nets, mb)  # on the updated critics
                     info = {"losses/q": loss_q.item(), "losses/policy": loss_pi.item(), "losses/log_pi": log_pi.item()}
                     control.check(done, info)
                     opt_pi.zero_grad()

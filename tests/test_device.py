@@ -1,18 +1,29 @@
-"""Issue 16: --device and --bf16 (CPU only here): the CPU run is the run without the flag, bit for bit; a
-device this machine lacks is one line and exit 2 before any run directory exists; a --bf16 checkpoint
-loads and resumes; --resume --device moves a run; bf16 rounds only the matrix products."""
+"""Issue 16: --device and --bf16 in every training script (CPU only here): the CPU run is the run without the
+flag, bit for bit; a device this machine lacks is one line and exit 2 before any run directory exists; a
+--bf16 checkpoint loads and resumes; --resume --device moves a run; bf16 rounds only the matrix products."""
 
+import importlib
 import json
 import re
+import sys
 
 import numpy as np
 import pytest
 import torch
+import tyro
 
 import linearizer_sac as L
 import pointenv
-from conftest import TINY_LIN, run
+from conftest import REPO, TINY_LIN, run
 
+sys.path.insert(0, str(REPO / "baselines"))  # the baselines as modules, as tests/test_baselines.py imports them
+
+# each skill script on PointEnv at a budget that reaches every optimizer step (2 epochs)
+SKILL_TINY = {"ibol.py": ["--num-trajectories", "4", "--num-u-samples", "8", "--num-z-samples", "2"],
+              "baselines/diayn.py": ["--num-trajectories", "4", "--grad-steps", "3", "--batch-size", "32"],
+              "baselines/valor.py": ["--num-trajectories", "4"],
+              "baselines/dads.py": ["--num-trajectories", "4", "--grad-steps", "3", "--batch-size", "32",
+                                    "--dynamics-steps", "2", "--num-prior-samples", "7"]}
 LACKING = [d for d, ok in (("cuda", torch.cuda.is_available()), ("mps", torch.backends.mps.is_available())) if not ok]
 
 
@@ -56,6 +67,63 @@ def test_a_bf16_checkpoint_loads_and_resumes_also_on_another_device(tmp_path):
     ckpt = torch.load(path, weights_only=True)
     assert ckpt["epoch"] == 3 and ckpt["args"]["device"] == "cpu" and ckpt["args"]["bf16"]
     assert json.loads((tmp_path / "r" / "metrics.json").read_text())["epoch"] == 3
+
+
+def _module(script: str):
+    """The training script as a module (in-process: the tests below skip the interpreter's start-up)."""
+    return importlib.import_module(script.removesuffix(".py").split("/")[-1])
+
+
+def _main(script: str, *args):
+    module = _module(script)
+    return module.main(tyro.cli(module.Args, args=[str(a) for a in args]))
+
+
+@pytest.mark.skipif(not LACKING, reason="this machine has every device")
+@pytest.mark.parametrize("script", [*SKILL_TINY, "downstream.py"])
+def test_every_training_script_refuses_a_lacking_device_in_one_line(tmp_path, capsys, script):
+    with pytest.raises(SystemExit) as e:
+        _main(script, "--device", LACKING[0], "--run-dir", tmp_path / "r")
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and f"--device {LACKING[0]}" in err, err
+    assert not (tmp_path / "r").exists()
+
+
+def _float32_state(state) -> bool:
+    return all(v.dtype == torch.float32 and v.device.type == "cpu" for v in state.values() if v.is_floating_point())
+
+
+@pytest.mark.parametrize("script", SKILL_TINY)
+def test_every_skill_script_trains_and_resumes_with_bf16_on_the_cpu(tmp_path, script):
+    """--device cpu --bf16 end to end on PointEnv, every optimizer step reached; the checkpoint holds float32
+    CPU weights, and --resume continues it with its device and bf16 kept."""
+    tiny = ["--env", "PointEnv", "--epochs", "2", "--eval-trajectories", "16", "--threads", "1", *SKILL_TINY[script]]
+    _main(script, *tiny, "--device", "cpu", "--bf16", "--run-dir", tmp_path / "r")
+    path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["epoch"] == 2 and ckpt["args"]["bf16"] and ckpt["args"]["device"] == "cpu"
+    nets = [v for v in ckpt["model"].values() if isinstance(v, dict)]
+    assert nets and all(_float32_state(v) for v in nets)
+    opts = [ckpt["optimizer"]] if "state" in ckpt["optimizer"] else list(ckpt["optimizer"].values())
+    assert all(o["state"] for o in opts)  # every optimizer stepped
+    _main(script, "--resume", path, "--epochs", "3")
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["epoch"] == 3 and ckpt["args"]["bf16"] and ckpt["args"]["device"] == "cpu"
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["epoch"] == 3
+
+
+def test_downstream_trains_and_resumes_with_bf16_on_the_cpu(tiny_linearizer, tiny_skills, tmp_path):
+    tiny = ["--task", "AntGoal", "--skills", tiny_skills, "--linearizer", tiny_linearizer / "linearizer.pt2",
+            "--trajectories", "2", "--hidden", "16", "--workers", "1", "--grad-steps", "2", "--minibatch", "4"]
+    _main("downstream.py", *tiny, "--epochs", "2", "--device", "cpu", "--bf16", "--run-dir", tmp_path / "r")
+    path = tmp_path / "r" / "checkpoint.pt"
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["args"]["bf16"] and all(_float32_state(v) for v in ckpt["model"].values())
+    assert {int(st["step"]) for o in ckpt["optimizer"].values() for st in o["state"].values()} == {4}
+    _main("downstream.py", "--resume", path, "--epochs", "3")
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["epoch"] == 3 and ckpt["args"]["bf16"]
+    assert {int(st["step"]) for o in ckpt["optimizer"].values() for st in o["state"].values()} == {6}
 
 
 def test_bf16_rounds_only_the_matrix_products():
