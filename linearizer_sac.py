@@ -138,7 +138,8 @@ class Args:
     eval_every: int = 0
     """epochs between evaluations (0: only at the end)"""
     workers: int = 2
-    """evaluation worker processes"""
+    """processes stepping MuJoCo: the training rollouts (1: in this process) and the evaluation; the states,
+    and so the run, are the same for any N (the actions are drawn in this process)"""
     checkpoint_every: int = 100
     """epochs between (atomic) checkpoints; the last epoch always writes one"""
     capture_video: bool = False
@@ -329,9 +330,13 @@ def random_state_stats(env_name: str, n: int, seed: int, length: int = 50):
 
 def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
     """One episode per env in lockstep with the stochastic policy -> states (n, T+1, D), actions
-    (n, T, A) in [-1, 1], alive mask (n, T) (0 after a termination)."""
-    n = len(envs)
-    obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]).astype(np.float32)
+    (n, T, A) in [-1, 1], alive mask (n, T) (0 after a termination). envs: a list of envs stepped here, or
+    (--workers N > 1) a pointenv.LinearizedBatch whose N processes step them: the same states, as the
+    actions are drawn here either way."""
+    workers = isinstance(envs, pointenv.LinearizedBatch)
+    n = len(seeds)
+    obs = (envs.reset(n, seeds) if workers else
+           np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]).astype(np.float32))
     states, actions, alive = [obs.copy()], [], []  # obs is updated in place below
     live = np.ones(n, bool)
     for _ in range(horizon):
@@ -339,7 +344,10 @@ def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
             a, _ = actor.sample(torch.as_tensor(obs), goals)
         a_env = (a * actor.scale + actor.bias).numpy()
         alive.append(live.copy())
-        for i in np.flatnonzero(live):
+        if workers:  # one env step of each live env, in the worker processes
+            obs = envs.act(a_env)
+            live = ~envs.done
+        for i in np.flatnonzero(live) if not workers else ():
             o, _, term, _, _ = envs[i].step(a_env[i])
             obs[i] = o
             live[i] = not term
@@ -491,11 +499,13 @@ def main(args: Args):
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     horizon, loc = pointenv.MUJOCO[args.env]["horizon"], pointenv.MUJOCO[args.env]["loc_dims"]
-    envs = [pointenv.make_mujoco(args.env) for _ in range(args.trajectories)]
-    for i, e in enumerate(envs):
-        e.action_space.seed(args.seed + i)
-    dim, act_dim = envs[0].observation_space.shape[0], envs[0].action_space.shape[0]
-    low, high = envs[0].action_space.low, envs[0].action_space.high
+    probe = pointenv.make_mujoco(args.env)
+    dim, act_dim = probe.observation_space.shape[0], probe.action_space.shape[0]
+    low, high = probe.action_space.low, probe.action_space.high
+    probe.close()
+    # the training rollouts' envs: stepped here, or by --workers processes (the same states either way)
+    envs = (pointenv.LinearizedBatch(args.env, None, args.seed, min(args.workers, args.trajectories), macro_step=1)
+            if args.workers > 1 else [pointenv.make_mujoco(args.env) for _ in range(args.trajectories)])
 
     if ckpt is not None and "stats" in ckpt:  # the same statistics, without the random rollouts
         mean, std = ckpt["stats"]["mean"], ckpt["stats"]["std"]
@@ -581,7 +591,7 @@ def main(args: Args):
         for epoch in bar:
             a_ = args.goal_prior_beta
             goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
-            states, actions, alive = collect(envs, cpu_actor(), goals, rng.integers(0, 2**31 - 1, len(envs)), horizon)
+            states, actions, alive = collect(envs, cpu_actor(), goals, rng.integers(0, 2**31 - 1, args.trajectories), horizon)
             states_n = (states - mean) / std
             if args.reward == "inner":
                 rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
@@ -670,7 +680,7 @@ def main(args: Args):
         control.worker_died(e)
     control.close()
     writer.close()
-    for e in envs:
+    for e in [envs] if isinstance(envs, pointenv.LinearizedBatch) else envs:
         e.close()
     if args.capture_video:  # optional: the figure's 8 goals, each held for the whole episode
         gif = os.path.join(run_dir, "goals.gif")

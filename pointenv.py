@@ -547,6 +547,11 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
                         reward[i] += r
                     trace[:, k:] = obs[:, None, loc]
                 conn.send(("ok", (obs.copy(), trace, done.copy(), reward)))
+            elif cmd == "act":  # data: raw env actions (n, A), one env step of each live env (no linearizer)
+                for i in np.flatnonzero(~done):
+                    o, _, term, trunc, _ = envs[i].step(data[i])
+                    obs[i], done[i] = o, term or trunc
+                conn.send(("ok", (obs.copy(), done.copy())))
             elif cmd == "close":
                 conn.close()
                 return
@@ -571,6 +576,7 @@ class LinearizedBatch:
     ended, and `reward` (n,) the env's own reward (gymnasium's v5 reward with the settings of MUJOCO)
     summed over the inner steps of the macro step: the external return of appendix G. Each worker steps a
     whole batch per message: one process per env pays a pipe round trip per step, slower on two cores.
+    `act` steps the raw envs once with given actions instead (linearizer_sac.py's own rollouts, --workers).
     """
 
     def __init__(self, name: str, checkpoint: str | None, seed: int, workers: int = 2,
@@ -632,8 +638,9 @@ class LinearizedBatch:
             raise self._died(i, payload)
         return payload
 
-    def reset(self, n: int) -> np.ndarray:
-        seeds = self.np_random.integers(0, 2**31 - 1, n)
+    def reset(self, n: int, seeds: np.ndarray | None = None) -> np.ndarray:
+        """n envs reset with the given seeds (default: drawn from this batch's generator) -> obs (n, D)."""
+        seeds = self.np_random.integers(0, 2**31 - 1, n) if seeds is None else np.asarray(seeds)
         self._split = np.array_split(np.arange(n), len(self._conns))
         for i, idx in enumerate(self._split):
             self._send(i, ("reset", seeds[idx]))
@@ -644,6 +651,14 @@ class LinearizedBatch:
             self._send(i, ("step", np.asarray(goals, np.float32)[idx]))
         obs, trace, done, reward = zip(*[self._recv(i) for i in range(len(self._conns))])
         self.trace, self.done, self.reward = np.concatenate(trace), np.concatenate(done), np.concatenate(reward)
+        return np.concatenate(obs)
+
+    def act(self, actions: np.ndarray) -> np.ndarray:
+        """One raw env step of every live env with its action (n, A) -> obs (n, D); `done` as after `step`."""
+        for i, idx in enumerate(self._split):
+            self._send(i, ("act", np.asarray(actions, np.float32)[idx]))
+        obs, done = zip(*[self._recv(i) for i in range(len(self._conns))])
+        self.done = np.concatenate(done)
         return np.concatenate(obs)
 
     def close(self, force: bool = False):

@@ -3,7 +3,8 @@
     python benchmarks/mujoco_steps.py [--env Ant] [--steps 4000]
 
 (a) raw single-process env.step with random actions; (b) linearizer_sac.py's rollout collection (10 envs in
-lockstep, one batched policy forward per step); (c) pointenv.LinearizedBatch, the env IBOL steps on the
+lockstep, one batched policy forward per step) in this process and (b') with --workers processes stepping
+the envs (linearizer_sac.py --workers N, the same states); (c) pointenv.LinearizedBatch, the env IBOL steps on the
 linearizer (worker processes that each step a batch of envs per message); and SAC updates per second at the
 small (2 x 256) and the paper's (2 x 1024) sizes with minibatch 2048.
 """
@@ -61,6 +62,16 @@ def main():
     coll = episodes * 10 * horizon / (time.perf_counter() - t)
     print(f"(b) linearizer rollout collection (10 envs, 2 x {small.hidden}): {coll:8.0f} steps/s  "
           f"({coll / raw:.0%} of (a))")
+    for e in envs:
+        e.close()
+    batch = pointenv.LinearizedBatch(a.env, None, seed=0, workers=a.workers, macro_step=1)
+    L.collect(batch, actor, torch.zeros(10, goal_dim), range(10), 2)  # warm-up: the workers' start
+    t = time.perf_counter()
+    for ep in range(episodes):
+        L.collect(batch, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)
+    coll_w = episodes * 10 * horizon / (time.perf_counter() - t)
+    batch.close()
+    print(f"(b') the same with {a.workers} worker processes:      {coll_w:8.0f} steps/s  ({coll_w / coll:.2f}x (b))")
 
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "lin.pt2")

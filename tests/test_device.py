@@ -166,3 +166,30 @@ def test_workers_sets_the_number_of_processes_that_step_mujoco(workers=3):
     finally:
         batch.close()
     assert not batch._procs
+
+
+def test_linearizer_rollouts_in_worker_processes_are_the_same_states():
+    """linearizer_sac.py --workers N: N processes step the training rollouts' envs and the actions are still
+    drawn in the main process, so the states, actions and alive masks equal the in-process rollouts (on
+    Humanoid, where the episodes end at different steps)."""
+    env = pointenv.make_mujoco("Humanoid")
+    dim, act = env.observation_space.shape[0], env.action_space.shape[0]
+    torch.manual_seed(0)
+    actor = L.Actor(L.Inputs(torch.zeros(dim), torch.ones(dim), (0, 1)), dim, 2, act, 16, env.action_space.low,
+                    env.action_space.high)
+    env.close()
+    goals, seeds, out = torch.rand(5, 2) * 2 - 1, np.arange(5) + 7, {}
+    envs = [pointenv.make_mujoco("Humanoid") for _ in range(5)]
+    batch = pointenv.LinearizedBatch("Humanoid", None, seed=0, workers=2, macro_step=1)
+    try:
+        assert len(batch._procs) == 2
+        for key, e in (("here", envs), ("workers", batch)):
+            torch.manual_seed(1)
+            out[key] = L.collect(e, actor, goals, seeds, 80)
+    finally:
+        batch.close()
+        for e in envs:
+            e.close()
+    alive = out["here"][2]
+    assert 0 < alive.sum(1).min() < 80  # some episodes ended (the torso fell)
+    assert all(torch.equal(x, y) for x, y in zip(out["here"], out["workers"]))
