@@ -675,7 +675,7 @@ def main(args: Args):
                 control.stopped(done_epochs)
         if result is None:  # resumed from the last checkpoint of a run stopped during its final evaluation
             result = evaluate(args, lin_path, run_dir, args.epochs)
-    except pointenv.WorkerDied as e:  # the evaluation's LinearizedBatch
+    except pointenv.WorkerDied as e:  # a LinearizedBatch worker: the rollouts' (--workers N > 1) or the evaluation's
         bar.close()
         control.worker_died(e)
     control.close()

@@ -27,9 +27,10 @@ def repo():
     return REPO
 
 
-# A linearizer run of 2 epochs x 4 SAC steps (linearizer_sac.py), shared by the linearizer and baseline tests.
+# A linearizer run of 2 epochs x 4 SAC steps (linearizer_sac.py), shared by the linearizer and baseline tests;
+# one process steps MuJoCo (--workers N gives the same run, tests/test_device.py, without N processes to start).
 TINY_LIN = ["--epochs", "2", "--trajectories", "2", "--hidden", "32", "--eval-trajectories", "6",
-            "--norm-trajectories", "2", "--batch-size", "64", "--grad-steps", "4"]
+            "--norm-trajectories", "2", "--batch-size", "64", "--grad-steps", "4", "--workers", "1"]
 
 
 @pytest.fixture(scope="session")

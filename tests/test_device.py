@@ -32,9 +32,9 @@ def _same_weights(a, b):
     return ma.keys() == mb.keys() and all(torch.equal(ma[k], mb[k]) for k in ma)
 
 
-def test_device_cpu_is_the_default_run_bit_for_bit(tiny_linearizer, tmp_path):
+def test_device_cpu_and_two_workers_are_the_default_run_bit_for_bit(tiny_linearizer, tmp_path):
     run("linearizer_sac.py", "--env", "Ant", *TINY_LIN, "--replay-buffer", "False", "--goal-dims", "all",
-        "--device", "cpu", "--run-dir", "b", cwd=tmp_path)  # the flags of the tiny_linearizer fixture
+        "--device", "cpu", "--workers", "2", "--run-dir", "b", cwd=tmp_path)  # the fixture's flags, 1 worker
     assert (tiny_linearizer / "metrics.json").read_bytes() == (tmp_path / "b" / "metrics.json").read_bytes()
     assert _same_weights(tiny_linearizer / "checkpoint.pt", tmp_path / "b" / "checkpoint.pt")
     assert json.loads((tiny_linearizer / "args.json").read_text())["device"] == "cpu"
