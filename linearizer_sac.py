@@ -337,7 +337,7 @@ def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
     n = len(seeds)
     obs = (envs.reset(n, seeds) if workers else
            np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]).astype(np.float32))
-    states, actions, alive = [obs.copy()], [], []  # obs is updated in place below
+    states, actions, alive = [obs.copy()], [], []  # obs is updated in place below (here)
     live = np.ones(n, bool)
     for _ in range(horizon):
         with torch.no_grad():
@@ -347,10 +347,11 @@ def collect(envs, actor: Actor, goals: torch.Tensor, seeds, horizon: int):
         if workers:  # one env step of each live env, in the worker processes
             obs = envs.act(a_env)
             live = ~envs.done
-        for i in np.flatnonzero(live) if not workers else ():
-            o, _, term, _, _ = envs[i].step(a_env[i])
-            obs[i] = o
-            live[i] = not term
+        else:
+            for i in np.flatnonzero(live):
+                o, _, term, _, _ = envs[i].step(a_env[i])
+                obs[i] = o
+                live[i] = not term
         states.append(obs.copy())
         actions.append(a.numpy())
     return (torch.as_tensor(np.stack(states, 1)), torch.as_tensor(np.stack(actions, 1)),
