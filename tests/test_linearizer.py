@@ -267,7 +267,10 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
     out = run("benchmarks/mujoco_steps.py", "--env", "Ant", "--steps", "400", "--sac-seconds", "0.05",
               cwd=tmp_path).stdout
     rates = [float(line.split(":")[-1].split()[0]) for line in out.splitlines() if "steps/s" in line]
-    assert len(rates) == 7 and all(r > 0 for r in rates), out  # (a), (b), (c), 4 SAC rates
+    assert len(rates) == 8 and all(r > 0 for r in rates), out  # (a), (b), (b'), (c), 4 SAC rates
+    out = run("benchmarks/paper_costs.py", "--only", "PointEnv", "--threads", "1", "--out", "pc", cwd=tmp_path).stdout
+    row = [line for line in out.splitlines() if line.startswith("| `ibol.py --env PointEnv --paper`")]
+    assert len(row) == 1 and float(row[0].split("|")[2]) > 0 and "5,000" in row[0], out
     out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", "--against", REPO, cwd=tmp_path).stdout
     rows = [line for line in out.splitlines() if line.strip().startswith("1 ")]
     assert f"{ibol.PRESETS['PointEnv']['epochs']} ep." in out and len(rows) == 4, out  # 3 cases + the other checkout
