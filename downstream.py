@@ -61,7 +61,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 import pointenv
 
@@ -454,8 +453,7 @@ def main(args: Args):
         control.saved(ckpt_path, epoch)
 
     steps_per_epoch = args.trajectories * env.horizon * env.macro_step
-    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc=args.task, mininterval=1.0,
-               disable=None)
+    bar = pointenv.progress("downstream.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     t0 = time.time()
     try:
         for epoch in bar:

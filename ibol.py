@@ -8,12 +8,18 @@ beta x lambda ablation and the variant without u):
   trajectory encoder p_phi(z | s_0:T)                             (bidirectional LSTM, mean-pooled, Gaussian)
   skill policy      pi_z(g | s, z)                                (MLP, Beta per action dim)
 
-  maximize  E[ log pi_z(g_t | s_t, z) - log pi_s(g_t | s_t) ] - beta KL(p_phi(z | s_0:T) || r(z))
-            + lambda log p_phi(u | s_0:T)                         (the auxiliary term of appendix J)
+  per trajectory tau = (s_0, g_0, ..., s_T) of pi_s with its u, and z ~ p_phi(z | s_0:T):
+  R(tau) = mean_t [ log pi_z(g_t | s_t, z) - alpha_s log pi_s(g_t | s_t) ]   (appendix B eq. 1, main eq. 4)
+           - beta KL(p_phi(z | s_0:T) || r(z))                                (appendix B eq. 2)
+           + lambda log p_phi(u | s_0:T)                                      (the auxiliary term, appendix J)
+  maximize E_tau[ R(tau) ]   (alpha_s = 1 in the paper and the code; SPEC 5)
 
-The encoder and pi_z are trained by backprop on that objective (z ~ p_phi reparameterized, K samples);
-pi_s by REINFORCE with the detached per-trajectory return, its marginal log pi_s(g | s) estimated with L
-fresh samples of u. With --no-u, pi_s is an LSTM policy over the history, log pi_s is exact and there is no
+Which network optimizes which term (`ibol_losses`):
+  encoder p_phi and pi_z, by backprop through K reparameterized z ~ p_phi:  the mean over t of log pi_z,
+      - beta KL and + lambda log p_phi(u | s_0:T)  (log pi_s does not depend on them);
+  pi_s, by REINFORCE: R(tau) detached is the return of the whole trajectory, the gradient
+      E[ R(tau) sum_t grad log pi_s(g_t | s_t, u) ]; the marginal log pi_s(g_t | s_t) inside R is
+      estimated in `collect` with L fresh samples of u, log (1/L) sum_j pi_s(g_t | s_t, u_j). With --no-u, pi_s is an LSTM policy over the history, log pi_s is exact and there is no
 auxiliary term (appendix J, figure 8, fourth row; the authors' released code cannot run this variant).
 Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
 
@@ -65,7 +71,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 import metrics
 import pointenv
@@ -272,19 +277,26 @@ class ObsNormalizer(nn.Module):
         self.std.copy_(var.sqrt().clamp_min(1e-6))
 
 
-def beta_log_x(x: torch.Tensor) -> torch.Tensor:
-    """x (..., A) in (0, 1) -> [log x, log(1 - x)] (..., 2A), the layout `beta_log_prob` takes."""
+def beta_suff_stats(x: torch.Tensor) -> torch.Tensor:
+    """The Beta's sufficient statistics of an action x (..., A) in (0, 1): [log x_1 .. log x_A,
+    log(1 - x_1) .. log(1 - x_A)] (..., 2A). Computed once per action and reused by every log-density of it
+    (pi_z's K samples of z, pi_s's L samples of u), so log and log1p never run inside those loops."""
     return torch.cat([torch.log(x), torch.log1p(-x)], -1)
 
 
-def beta_log_prob(ab: torch.Tensor, log_x: torch.Tensor) -> torch.Tensor:
-    """log prod_i Beta(x_i; alpha_i, beta_i) for ab = [alpha, beta] (..., 2A) and log_x = beta_log_x(x).
+def beta_log_prob(ab: torch.Tensor, suff_x: torch.Tensor) -> torch.Tensor:
+    """log prod_i Beta(x_i; alpha_i, beta_i), summed over the A action dims -> (...).
 
-    Written on the whole contiguous [alpha, beta] tensor: on CPU, elementwise ops on the strided halves
+    Both arguments are packed the same way, a first half and a second half of the last dim:
+      ab     = [alpha_1 .. alpha_A, beta_1 .. beta_A]       (..., 2A), a policy's output
+      suff_x = [log x_1 .. log x_A, log(1-x_1) .. log(1-x_A)] (..., 2A), `beta_suff_stats(x)`
+    so that log Beta(x; a, b) = (a - 1) log x + (b - 1) log(1 - x) - [lgamma(a) + lgamma(b) - lgamma(a + b)]
+    is one product over the whole 2A dims: sum((ab - 1) * suff_x) - sum(lgamma(ab)) + sum(lgamma(a + b)).
+    Written on the whole contiguous tensor because on CPU elementwise ops on the strided halves
     alpha = ab[..., :A] are up to 10x slower, and this function is the hot loop of the L-sample marginal.
     """
-    alpha_plus_beta = ab.unflatten(-1, (2, -1)).sum(-2)  # (..., A)
-    return ((ab - 1) * log_x).sum(-1) - torch.lgamma(ab).sum(-1) + torch.lgamma(alpha_plus_beta).sum(-1)
+    alpha_plus_beta = ab.unflatten(-1, (2, -1)).sum(-2)  # (..., 2, A) summed over the pair -> a + b, (..., A)
+    return ((ab - 1) * suff_x).sum(-1) - torch.lgamma(ab).sum(-1) + torch.lgamma(alpha_plus_beta).sum(-1)
 
 
 def split_ab(ab: torch.Tensor):
@@ -402,11 +414,11 @@ def log_normal(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.
 
 
 @torch.no_grad()
-def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, log_x: torch.Tensor, num_u: int,
+def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, suff_x: torch.Tensor, num_u: int,
                       per_pair: bool = True, chunk: int = 8) -> torch.Tensor:
     """log pi_s(g | s) = log (1/L) sum_j pi_s(g | s, u_j), u_j ~ N(0, I): [code] the L-sample estimate.
 
-    obs (N, T, obs), log_x (N, T, 2 act) -> (N, T), in Beta space. per_pair: L fresh u_j for every (s, g)
+    obs (N, T, obs), suff_x (N, T, 2 act) -> (N, T), in Beta space. per_pair: L fresh u_j for every (s, g)
     pair, as the authors' code draws them (iod.py:1092), so the estimates' errors are independent across
     the batch; otherwise one set of L samples serves every pair. `chunk` trajectories at a time keep the
     (chunk, T, L, hidden) activations in cache.
@@ -418,22 +430,28 @@ def log_pi_s_marginal(pi_s: BetaPolicy, obs: torch.Tensor, log_x: torch.Tensor, 
         o = obs[i:i + chunk]  # (chunk, T, obs)
         u_i = torch.randn(*o.shape[:2], num_u, d, device=o.device) if per_pair else u  # (chunk, T, L, d) or (L, d)
         ab = pi_s(o.unsqueeze(2), u_i)  # (chunk, T, L, 2 act)
-        out.append(torch.logsumexp(beta_log_prob(ab, log_x[i:i + chunk].unsqueeze(2)), -1))  # (chunk, T)
+        out.append(torch.logsumexp(beta_log_prob(ab, suff_x[i:i + chunk].unsqueeze(2)), -1))  # (chunk, T)
     return torch.cat(out) - math.log(num_u)
 
 
 def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
-    """One evaluation of both losses on the epoch's batch.
+    """One evaluation of both losses on the epoch's batch (main-paper eq. 4 through appendix B eq. 1-2,
+    plus appendix J's auxiliary term; the module docstring gives R(tau) and which network takes which term).
 
-    batch: obs (N, T, obs) the states acted on, log_x (N, T, 2 act) the actions in Beta space (see
-    `beta_log_x`), enc_in (N, T', obs) the encoder's input; without --no-u also u (N, d) and
-    log_pi_s_marginal (N, T), unless --recompute-marginal. alive (N, T): 1 where the action was taken
-    before the episode ended (appendix I.2: Humanoid's falls), or None when every trajectory runs to the
-    horizon; steps after the end enter no loss and no return, and the encoder reads enc_len (N,) states.
-    log_scale = -sum log(high - low), the Jacobian of the affine map from (0, 1) to the action box, so
-    every log-density below is that of the env action g (it cancels in log pi_z - log pi_s).
+    batch: obs (N, T, obs) the states acted on, suff_x (N, T, 2 act) the actions' Beta statistics (see
+    `beta_suff_stats`), enc_in (N, T', obs) the encoder's input; without --no-u also u (N, d) and
+    log_pi_s_marginal (N, T), the L-sample marginal that `collect` estimated under the sampling policy
+    (here only with --recompute-marginal). alive (N, T): 1 where the action was taken before the episode
+    ended (appendix I.2: Humanoid's falls), or None when every trajectory runs to the horizon; steps after
+    the end enter no loss and no return, and the encoder reads enc_len (N,) states.
+
+    log_scale = -sum log(high - low): the Jacobian of the affine map x in (0, 1) -> g = low + (high - low) x,
+    added to every log-density so that each is that of the env action g. It is a constant: it changes no
+    gradient of the encoder and pi_z loss, and in pi_s's return it adds (1 - alpha_s) log_scale to every
+    trajectory alike, which cancels at alpha_s = 1 (the paper's and the default) and otherwise shifts every
+    return by the same amount (REINFORCE's expected gradient is unchanged; its variance is not).
     """
-    obs, log_x, alive = batch["obs"], batch["log_x"], batch.get("alive")
+    obs, suff_x, alive = batch["obs"], batch["suff_x"], batch.get("alive")
     if alive is None:  # the unmasked path, bit-identical to the code before masks
         def time_mean(x):  # (N, T) -> (N,), the mean over t
             return x.mean(1)
@@ -454,37 +472,40 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
     # reconstruction: K reparameterized z_k ~ p_phi(z | s_0:T), appendix B eq. (1)
     eps = torch.randn(args.num_z_samples, *mean.shape, device=mean.device)  # (K, N, d)
     z = mean + std * eps  # (K, N, d)
-    ab = nets["pi_z"](obs.unsqueeze(0), z.unsqueeze(2))  # (K, N, T, 2 act)
-    log_pi_z = beta_log_prob(ab, log_x).mean(0) + log_scale  # E_z log pi_z(g_t | s_t, z), (N, T)
+    # states (1, N, T, obs) against z (K, N, 1, d): pi_z broadcasts to every (k, n, t) -> (K, N, T, 2 act)
+    ab = nets["pi_z"](obs.unsqueeze(0), z.unsqueeze(2))
+    log_pi_z = beta_log_prob(ab, suff_x).mean(0) + log_scale  # E_z log pi_z(g_t | s_t, z), mean over K -> (N, T)
 
     if args.no_u:
         ab, _ = nets["pi_s"](obs)
-        log_pi_s = beta_log_prob(ab, log_x) + log_scale  # exact log pi_s(g_t | s_0..s_t), (N, T)
+        log_pi_s = beta_log_prob(ab, suff_x) + log_scale  # exact log pi_s(g_t | s_0..s_t), (N, T)
         log_pi_s_hat = log_pi_s.detach()
-        aux = torch.zeros_like(kl)
+        log_p_u = torch.zeros_like(kl)  # no u, no auxiliary term
     else:
-        u = batch["u"]
-        log_pi_s = beta_log_prob(nets["pi_s"](obs, u.unsqueeze(1)), log_x) + log_scale  # pi_s(g_t|s_t,u)
+        u = batch["u"]  # (N, d)
+        # pi_s(g_t | s_t, u): states (N, T, obs) against u (N, 1, d) -> (N, T, 2 act) -> (N, T)
+        log_pi_s = beta_log_prob(nets["pi_s"](obs, u.unsqueeze(1)), suff_x) + log_scale
         if args.recompute_marginal:  # [code] re-estimated before each of the 4 steps
-            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], obs, log_x, args.num_u_samples,
+            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], obs, suff_x, args.num_u_samples,
                                                            args.marginal_u == "pair")
-        log_pi_s_hat = batch["log_pi_s_marginal"] + log_scale  # (N, T)
-        aux = log_normal(u, mean, std)  # log p_phi(u | s_0:T): [code] the z-encoder evaluated at u
+        log_pi_s_hat = batch["log_pi_s_marginal"] + log_scale  # the marginal log pi_s(g_t | s_t), (N, T)
+        log_p_u = log_normal(u, mean, std)  # log p_phi(u | s_0:T), (N,): [code] the z-encoder evaluated at u
 
     # encoder and skill policy: minimize -E[log pi_z] + beta KL - lambda log p_phi(u | s_0:T)
     log_pi_z_mean = log_pi_z.mean() if alive is None else time_mean(log_pi_z).mean()
-    loss_ez = -log_pi_z_mean + args.beta * kl.mean() - args.lam * aux.mean()
+    loss_ez = -log_pi_z_mean + args.beta * kl.mean() - args.lam * log_p_u.mean()
 
-    # sampling policy: REINFORCE with the detached per-trajectory return ([code] no discount, no baseline)
-    lam = 0.0 if args.no_u else args.lam
-    ret = (time_mean(log_pi_z - args.alpha_s * log_pi_s_hat) - args.beta * kl + lam * aux).detach()  # (N,)
+    # sampling policy: REINFORCE ([code] no discount, no baseline) with the detached per-trajectory return
+    # R(tau) = mean_t[log pi_z - alpha_s log pi_s_hat] - beta KL + lambda log p_phi(u | s_0:T): the integrand
+    # of main-paper eq. (4) (appendix B eq. 1-2) plus appendix J's term; SPEC 5. (log_p_u is 0 with --no-u.)
+    ret = (time_mean(log_pi_z - args.alpha_s * log_pi_s_hat) - args.beta * kl + args.lam * log_p_u).detach()  # (N,)
     adv = ret - ret.mean() if args.baseline else ret
-    loss_s = -(time_sum(log_pi_s) * adv).mean()
+    loss_s = -(time_sum(log_pi_s) * adv).mean()  # -mean_n [sum_t log pi_s(g_t | s_t, u)] R(tau_n)
 
     log_pi_s_hat_mean = log_pi_s_hat.mean() if alive is None else time_mean(log_pi_s_hat).mean()
     info = {"losses/encoder_skill": loss_ez.item(), "losses/sampling_policy": loss_s.item(),
             "losses/log_pi_z": log_pi_z_mean.item(), "losses/log_pi_s_marginal": log_pi_s_hat_mean.item(),
-            "losses/kl_z": kl.mean().item(), "losses/log_p_u": aux.mean().item(),
+            "losses/kl_z": kl.mean().item(), "losses/log_p_u": log_p_u.mean().item(),
             "losses/return": ret.mean().item(), "charts/encoder_std": std.mean().item()}
     return loss_ez + loss_s, info
 
@@ -533,7 +554,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
             raw = raw[torch.cat([torch.ones(1, n, device=device), alive.T]) > 0]
         norm.update(raw, args.ema_rate)
     states = torch.stack(states, 1)  # (N, T + 1, obs), normalized
-    batch = {"obs": states[:, :-1], "log_x": beta_log_x(torch.stack(xs, 1)),
+    batch = {"obs": states[:, :-1], "suff_x": beta_suff_stats(torch.stack(xs, 1)),
              "enc_in": states if args.encode_final_state else states[:, :-1]}
     if ended:  # masks only when an episode ended, so runs that never end keep the unmasked (bit-exact) path
         batch["alive"] = alive
@@ -542,7 +563,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
         batch["u"] = u
     if u is not None and not args.recompute_marginal:
         with pointenv.autocast(device, args.bf16):
-            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["log_x"],
+            batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["suff_x"],
                                                            args.num_u_samples, args.marginal_u == "pair")
     return batch
 
@@ -705,8 +726,7 @@ def main(args: Args):
         control.saved(ckpt_path, epoch)
 
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
-    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="ibol", mininterval=1.0,
-               disable=None)
+    bar = pointenv.progress("ibol.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     # training wall-clock, evaluations excluded (the learning curves' x axis), carried across --resume
     seconds_before = float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0
     t0, result, eval_seconds = time.time(), None, 0.0

@@ -58,7 +58,6 @@ import torch
 import torch.nn as nn
 import tyro
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 import metrics
 import pointenv
@@ -586,8 +585,7 @@ def main(args: Args):
     lin_path = os.path.join(run_dir, "linearizer.pt2")
     steps = args.trajectories * horizon
     t0, result = time.time(), None
-    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="linearizer", mininterval=1.0,
-               disable=None)
+    bar = pointenv.progress("linearizer_sac.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     try:
         for epoch in bar:
             a_ = args.goal_prior_beta

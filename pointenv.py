@@ -33,6 +33,7 @@ import math
 import os
 import signal
 import sys
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -333,6 +334,44 @@ class RunControl:
         for s, h in self._previous.items():
             signal.signal(s, h)
         self._previous = {}
+
+
+class LogProgress:
+    """The epoch loop's progress where stdout is not a terminal (a log file, nohup, CI, ablation.py's runs):
+    one line on stdout every `every` seconds, "ibol.py: epoch 120/800 (15%)  1.5 min  sps=5300 ret=-1.20",
+    with the figures of the last `set_postfix`. The same interface as the tqdm bar it stands in for."""
+
+    def __init__(self, script: str, start: int, total: int, every: float, out=None):
+        self.script, self.n, self.total, self.every, self.out = script, start, total, every, out
+        self.postfix, self.t0 = {}, time.monotonic()
+        self.last = self.t0
+
+    def __iter__(self):
+        for epoch in range(self.n, self.total):
+            yield epoch
+            self.n = epoch + 1
+            now = time.monotonic()
+            if now - self.last >= self.every:
+                self.last = now
+                figures = " ".join(f"{k}={v}" for k, v in self.postfix.items())
+                print(f"{self.script}: epoch {self.n}/{self.total} ({100 * self.n / self.total:.0f}%)  "
+                      f"{(now - self.t0) / 60:.1f} min  {figures}", file=self.out or sys.stdout, flush=True)
+
+    def set_postfix(self, refresh: bool = False, **figures):
+        self.postfix = figures
+
+    def close(self):
+        pass
+
+
+def progress(script: str, start: int, total: int, every: float = 60.0):
+    """The loop over epochs start..total-1: tqdm's bar on a terminal, else a `LogProgress` line every
+    `every` seconds, so that a run in a log file says where it is instead of nothing for minutes."""
+    if sys.stdout.isatty():
+        from tqdm import tqdm
+
+        return tqdm(range(start, total), initial=start, total=total, desc=script, mininterval=1.0)
+    return LogProgress(script, start, total, every)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -50,7 +50,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
 try:
     import metrics
@@ -515,8 +514,7 @@ def main(args: Args):
         writer.add_text("hyperparameters",
                         "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = tqdm(range(start, args.epochs), initial=start, total=args.epochs, desc="dads", mininterval=1.0,
-               disable=None)
+    bar = pointenv.progress("dads.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     t0, result, info = time.time(), None, {}
     eval_seconds = 0.0
     try:

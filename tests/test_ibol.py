@@ -30,7 +30,7 @@ def test_beta_log_prob_matches_torch():
     ab = torch.rand(7, 4) * 5 + 1.05
     x = torch.rand(7, 2).clamp(1e-3, 1 - 1e-3)
     ref = torch.distributions.Beta(ab[:, :2], ab[:, 2:]).log_prob(x).sum(-1)
-    torch.testing.assert_close(ibol.beta_log_prob(ab, ibol.beta_log_x(x)), ref)
+    torch.testing.assert_close(ibol.beta_log_prob(ab, ibol.beta_suff_stats(x)), ref)
 
 
 def policy_depending_on_u1(seed=0):
@@ -48,23 +48,23 @@ def test_marginal_equals_conditional_when_pi_s_ignores_u():
     with torch.no_grad():
         pi.fc_c.weight.zero_()
     obs, x = torch.randn(3, 4, 2), torch.rand(3, 4, 2) * 0.9 + 0.05
-    log_x = ibol.beta_log_x(x)
-    exact = ibol.beta_log_prob(pi(obs, torch.zeros(2)), log_x)
-    torch.testing.assert_close(ibol.log_pi_s_marginal(pi, obs, log_x, num_u=10), exact)
+    suff_x = ibol.beta_suff_stats(x)
+    exact = ibol.beta_log_prob(pi(obs, torch.zeros(2)), suff_x)
+    torch.testing.assert_close(ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=10), exact)
 
 
 def test_marginal_against_quadrature():
     """The L-sample estimate of log int N(u) pi_s(g | s, u) du against Gauss-Hermite quadrature over u_1."""
     pi = policy_depending_on_u1()
     obs, x = torch.randn(2, 3, 2), torch.rand(2, 3, 2) * 0.9 + 0.05
-    log_x = ibol.beta_log_x(x)
+    suff_x = ibol.beta_suff_stats(x)
     nodes, weights = np.polynomial.hermite_e.hermegauss(80)  # int f(u) N(u) du = sum w f(u_k) / sqrt(2 pi)
     u = torch.tensor(np.stack([nodes, np.zeros_like(nodes)], 1), dtype=torch.float32)
     with torch.no_grad():
-        log_p = ibol.beta_log_prob(pi(obs.unsqueeze(2), u), log_x.unsqueeze(2)).double()  # (2, 3, 80)
+        log_p = ibol.beta_log_prob(pi(obs.unsqueeze(2), u), suff_x.unsqueeze(2)).double()  # (2, 3, 80)
     exact = torch.logsumexp(log_p + torch.tensor(np.log(weights / math.sqrt(2 * math.pi))), -1).float()
     torch.manual_seed(1)
-    est = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=200_000, chunk=1)
+    est = ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=200_000, chunk=1)
     torch.testing.assert_close(est, exact, atol=0.02, rtol=0)
     assert est.shape == (2, 3)
 
@@ -73,9 +73,9 @@ def test_per_pair_u_draws_fresh_samples_for_every_pair():
     """Identical (s, g) pairs: one shared set of u gives identical estimates, fresh u per pair does not."""
     pi = policy_depending_on_u1()
     obs, x = torch.zeros(3, 4, 2), torch.full((3, 4, 2), 0.3)
-    log_x = ibol.beta_log_x(x)
-    shared = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=5, per_pair=False)
-    pair = ibol.log_pi_s_marginal(pi, obs, log_x, num_u=5, per_pair=True)
+    suff_x = ibol.beta_suff_stats(x)
+    shared = ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=5, per_pair=False)
+    pair = ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=5, per_pair=True)
     assert torch.all(shared == shared[0, 0])
     assert len(torch.unique(pair)) == pair.numel()  # 12 pairs, 12 different sets of u
 
@@ -116,8 +116,8 @@ def test_losses_on_a_batch_have_the_paper_signs():
     nets = {"pi_s": ibol.BetaPolicy(2, 2, 2, 8), "pi_z": ibol.BetaPolicy(2, 2, 2, 8),
             "encoder": ibol.TrajectoryEncoder(2, 2, 8, 0.1, 10.0)}
     obs, x = torch.randn(3, 5, 2), torch.rand(3, 5, 2) * 0.9 + 0.05
-    log_x = ibol.beta_log_x(x)
-    batch = {"obs": obs, "log_x": log_x, "enc_in": obs, "u": torch.randn(3, 2),
+    suff_x = ibol.beta_suff_stats(x)
+    batch = {"obs": obs, "suff_x": suff_x, "enc_in": obs, "u": torch.randn(3, 2),
              "log_pi_s_marginal": torch.zeros(3, 5)}
     loss, info = ibol.ibol_losses(args, nets, batch, log_scale=0.0)
     assert info["losses/kl_z"] > 0 and math.isfinite(loss.item())
@@ -135,7 +135,7 @@ def _mask_case(seed=0):
             "encoder": ibol.TrajectoryEncoder(2, 2, 8, 0.1, 10.0)}
     states, x = torch.randn(2, 6, 2), torch.rand(2, 5, 2) * 0.9 + 0.05
     alive = torch.tensor([[1.0] * 5, [1.0, 1, 1, 0, 0]])
-    batch = {"obs": states[:, :-1], "log_x": ibol.beta_log_x(x), "enc_in": states, "u": torch.randn(2, 2),
+    batch = {"obs": states[:, :-1], "suff_x": ibol.beta_suff_stats(x), "enc_in": states, "u": torch.randn(2, 2),
              "log_pi_s_marginal": torch.randn(2, 5), "alive": alive, "enc_len": torch.tensor([6, 4])}
     return args, nets, batch
 
@@ -150,7 +150,7 @@ def test_a_trajectory_that_ends_early_counts_only_its_live_steps():
     """Issue 14: a trajectory ending at step 3 of 5 gives the losses of the 3-step trajectory alone, and
     what lies past its end (states, actions, marginal) changes nothing."""
     args, nets, batch = _mask_case()
-    short = {"obs": batch["obs"][1:, :3], "log_x": batch["log_x"][1:, :3], "enc_in": batch["enc_in"][1:, :4],
+    short = {"obs": batch["obs"][1:, :3], "suff_x": batch["suff_x"][1:, :3], "enc_in": batch["enc_in"][1:, :4],
              "u": batch["u"][1:], "log_pi_s_marginal": batch["log_pi_s_marginal"][1:, :3]}
     padded = {k: v[1:] for k, v in batch.items()}
     loss_short, info_short = _losses(args, nets, short)
@@ -164,7 +164,7 @@ def test_a_trajectory_that_ends_early_counts_only_its_live_steps():
     junk = {k: v.clone() for k, v in batch.items()}
     junk["obs"][1, 3:] += 7.0
     junk["enc_in"][1, 4:] -= 5.0
-    junk["log_x"][1, 3:] = ibol.beta_log_x(torch.full((2, 2), 0.01))
+    junk["suff_x"][1, 3:] = ibol.beta_suff_stats(torch.full((2, 2), 0.01))
     junk["log_pi_s_marginal"][1, 3:] = 100.0
     loss_b, info_b = _losses(args, nets, junk)
     assert loss_a == loss_b and info_a == info_b

@@ -73,3 +73,25 @@ def test_a_humanoid_that_falls_holds_its_last_state():
         assert held >= 3  # random inner actions fell within 600 steps, and the holding was checked
     finally:
         batch.close()
+
+
+def test_progress_prints_a_line_when_stdout_is_not_a_terminal(monkeypatch):
+    """Off a terminal the epoch loop prints 'script: epoch n/total (p%)  t min  figures' every `every`
+    seconds (here 0: after every epoch), with the last set_postfix, and iterates start..total-1."""
+    import io
+
+    out = io.StringIO()
+    bar = pointenv.LogProgress("ibol.py", 2, 5, every=0.0, out=out)
+    seen = []
+    for epoch in bar:
+        seen.append(epoch)
+        bar.set_postfix(ret="-1.25", sps="900", refresh=False)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert seen == [2, 3, 4] and len(lines) == 3
+    assert lines[0].startswith("ibol.py: epoch 3/5 (60%)  ") and lines[-1].startswith("ibol.py: epoch 5/5 (100%)")
+    assert lines[-1].endswith("ret=-1.25 sps=900")
+    quiet = io.StringIO()
+    assert list(pointenv.LogProgress("x", 0, 3, every=3600.0, out=quiet)) == [0, 1, 2] and quiet.getvalue() == ""
+    monkeypatch.setattr("sys.stdout", io.StringIO())  # not a terminal: the line printer, not tqdm
+    assert isinstance(pointenv.progress("ibol.py", 0, 3), pointenv.LogProgress)
