@@ -18,7 +18,7 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               gamma 0.99, tau 5e-3, the entropy coefficient fixed (--alpha); no replay buffer: each epoch
               samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. That is
               --paper: the authors' alpha 0.01, 4 updates, 5001 epochs. The small default departs from it
-              (README, "Downstream tasks", has the runs that show why): alpha 0.1, 16 updates an epoch on
+              (docs/downstream.md has the runs that show why): alpha 0.1, 16 updates an epoch on
               minibatches of 256 from the last 1000 meta transitions (a small replay buffer; 10000 on
               AntMultiGoals, whose 1000 held 25 epochs and did not learn), 500 epochs.
               Without the buffer, the critic only ever sees this epoch's actions, the policy runs into a
@@ -77,7 +77,7 @@ SHIPPED = {  # the small shipped checkpoints (README: the commands that made the
 CONTROLLERS = ("skills", "goal", "random")
 # the small default's replay buffer per task (meta transitions): AntMultiGoals makes 40 an epoch, each paid
 # for 1.6 m of progress at most in 4.3 m of goal noise; 1000 (25 epochs) did not learn there, 10000 did
-# (README, "Downstream tasks"). The other tasks keep the 1000 their runs were measured with.
+# (docs/downstream.md). The other tasks keep the 1000 their runs were measured with.
 BUFFER = {"AntMultiGoals": 10_000}
 Z_RANGE = 2.0  # appendix I.4: the meta-controller selects z in [-2, 2]^d
 
@@ -363,7 +363,7 @@ def load_inputs(args: Args):
             skills, meta = pointenv.load_skill_policy(args.skills, name, args.linearizer)
         except ValueError as e:  # missing, not a skill policy, another env or another linearizer
             fail(str(e) + ("" if os.path.exists(args.skills) else
-                           " (train one with ibol.py or a baseline on the linearizer; see the README)"))
+                           " (train one with ibol.py or a baseline on the linearizer; see docs/downstream.md)"))
         dim = int(meta["dim_z"])
     try:
         env = pointenv.LinearizedBatch(name, args.linearizer, args.seed, workers=args.workers)

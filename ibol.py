@@ -175,7 +175,7 @@ class Args:
 # The small MuJoCo preset keeps PyTorch's init: it was tuned with it, and on the small Ant linearizer (seed 1,
 # 1 thread, N = 1000) the authors' init reached a low-bias I of only 0.58-0.90 (chance 0.52-0.63) at epochs
 # 100-500 against 0.87-1.26 (chance 0.53-0.70) with PyTorch's. On PointEnv the authors' init learns in a
-# third of the epochs (README, `python ablation.py init`); --paper uses it everywhere.
+# third of the epochs (docs/ibol.md, `python ablation.py init`); --paper uses it everywhere.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
                      init="torch")
 PRESETS = {

@@ -161,7 +161,7 @@ POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos pa
 # Envs whose episodes end early (appendix I.2: Humanoid's fall). There --reward-norm only divides by the std:
 # subtracting the mean is harmless when every episode runs to the horizon, but with terminations it changes
 # which policy is best (the normalized rewards average 0, so the alive bonus cancels and ending an episode
-# costs nothing). Measured (README): with the mean subtracted the small default fell after 48 of 1000 steps
+# costs nothing). Measured (docs/linearizer.md): with the mean subtracted the small default fell after 48 of 1000 steps
 # on average; with the std only, 69.5 at 400 epochs. Longer, but it still falls.
 TERMINATES = {"Humanoid"}
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so

@@ -269,6 +269,7 @@ def valor_losses(args, pi, decoder, batch):
     up to each trajectory's end when one ended (absent: all T' long). Returns the summed loss (one Adam
     over both networks: the reward is detached, so each network gets only its own gradient) and the
     logged values."""
+    # states (N, T, obs) and z (N, 1, d) expanded over T -> [alpha, beta] (N, T, 2A) -> alpha, beta (N, T, A)
     a, b = pi(batch["obs"], batch["z"].unsqueeze(1).expand(-1, batch["obs"].shape[1], -1)).chunk(2, -1)
     dist = torch.distributions.Beta(a, b, validate_args=False)
     log_pi = dist.log_prob(batch["x"]).sum(-1) * batch["alive"]  # (N, T)

@@ -362,7 +362,8 @@ def test_runs_when_copied_alone(tmp_path):
 def test_readme_quick_start_command_runs(tmp_path):
     """The README's training command, with a tiny budget appended, runs as written."""
     readme = (REPO / "README.md").read_text()
-    (cmd,) = [line.strip() for line in readme.splitlines() if line.strip().startswith("python ibol.py --env PointEnv")][:1]
+    (cmd,) = [line.split(" #")[0].strip() for line in readme.splitlines()
+              if line.strip().startswith("python ibol.py --env PointEnv")][:1]
     args = cmd.split()[2:]
     assert args == ["--env", "PointEnv", "--beta", "2.25e-3"]
     run("ibol.py", *args, *TINY, "--run-dir", "q", cwd=tmp_path)
