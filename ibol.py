@@ -19,8 +19,8 @@ Which network optimizes which term (`ibol_losses`):
       - beta KL and + lambda log p_phi(u | s_0:T)  (log pi_s does not depend on them);
   pi_s, by REINFORCE: R(tau) detached is the return of the whole trajectory, the gradient
       E[ R(tau) sum_t grad log pi_s(g_t | s_t, u) ]; the marginal log pi_s(g_t | s_t) inside R is
-      estimated in `collect` with L fresh samples of u, log (1/L) sum_j pi_s(g_t | s_t, u_j). With --no-u, pi_s is an LSTM policy over the history, log pi_s is exact and there is no
-auxiliary term (appendix J, figure 8, fourth row; the authors' released code cannot run this variant).
+      estimated in `collect` with L fresh samples of u, log (1/L) sum_j pi_s(g_t | s_t, u_j).
+With --no-u, pi_s is an LSTM over the history, log pi_s exact, no u term (appendix J, figure 8 row 4; not in the code).
 Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
 
 Small default (the paper's PointEnv settings but 800 epochs, under 3 minutes on two CPU cores):

@@ -658,7 +658,8 @@ def main(args: Args):
                              ("charts/SPS", sps)):
                     writer.add_scalar(k, v, done_epochs)
                 bar.set_postfix(ret=f"{rewards.sum(1).mean().item():.2f}", moved=f"{moved:.2f}",
-                                alpha=f"{log_alpha.exp().item():.3f}", sps=f"{sps:.0f}", refresh=False)
+                                alpha=f"{log_alpha.exp().item():.3f}", q=f"{q_loss.item():.3g}",
+                                pi=f"{pi_loss.item():.3g}", sps=f"{sps:.0f}", refresh=False)
             last = done_epochs == args.epochs
             saved = done_epochs % args.checkpoint_every == 0 or last
             if saved:

@@ -551,7 +551,8 @@ def main(args: Args):
                         "charts/reward": reward.mean().item(), "charts/SPS": sps}
                 for k, v in info.items():
                     writer.add_scalar(k, v, done_epochs)
-                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", alpha=f"{info['losses/alpha']:.3g}",
+                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", disc=f"{info['losses/discriminator']:.2f}",
+                                q=f"{info['losses/q']:.3g}", alpha=f"{info['losses/alpha']:.3g}",
                                 sps=f"{sps:.0f}", refresh=False)
             saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
             if saved:

@@ -485,7 +485,8 @@ def main(args: Args):
                 info["charts/SPS"] = sps
                 for k, v in info.items():
                     writer.add_scalar(k, v, done_epochs)
-                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", sps=f"{sps:.0f}", refresh=False)
+                bar.set_postfix(reward=f"{info['charts/reward']:.2f}", decoder=f"{info['losses/decoder']:.2f}",
+                                sps=f"{sps:.0f}", refresh=False)
             saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
             if saved:
                 checkpoint(done_epochs)
