@@ -37,7 +37,8 @@ SKIP = ("pip install", "python -m pytest")  # installing, and the suite itself
 
 
 def fenced_commands(page):
-    """The commands of a page's fenced code blocks, comments cut off, lines joined at a trailing backslash."""
+    """The commands of a page's fenced code blocks, one per line, comments cut off (a block has no line
+    continuations: test_every_page_has_commands_and_they_are_known refuses one)."""
     out, inside = [], False
     for line in page.read_text().splitlines():
         if line.startswith("```"):
@@ -56,6 +57,7 @@ def test_every_page_has_commands_and_they_are_known():
     for c in COMMANDS:
         words = shlex.split(c)
         assert words[0] == "python" and (words[1] in TINY or words[1] == "ablation.py"), c
+        assert not c.endswith("\\"), f"one command per line: {c}"
         assert not re.search(r"RUN|LIN/|DIR|\.\.\.", c), f"a placeholder cannot run: {c}"
 
 
@@ -106,10 +108,10 @@ def test_every_relative_link_and_image_resolves(page):
         assert resolved.exists(), f"{page.name}: {target} does not exist"
         if resolved.suffix == ".py" and anchor:
             m = re.fullmatch(r"L(\d+)(?:-L(\d+))?", anchor)
-            name = re.match(r"`([A-Za-z_][A-Za-z0-9_.]*)`", text)
+            name = re.match(r"`([A-Za-z_][A-Za-z0-9_]*)`", text)  # a function or class name
             assert m and name, f"{page.name}: a code link is `name` and #La-Lb: [{text}]({target})"
             a, b = int(m.group(1)), int(m.group(2) or m.group(1))
-            first, last = _spans(resolved)[name.group(1).split(".")[-1]]
+            first, last = _spans(resolved)[name.group(1)]
             assert first <= a <= b <= last, f"{page.name}: {target} is outside {name.group(1)} ({first}-{last})"
 
 
