@@ -200,19 +200,6 @@ def test_bad_compare_input_is_one_line(tmp_path, args, message):
     assert not (tmp_path / "o").exists()
 
 
-def test_one_epoch_compare_on_the_shipped_ant_linearizer(tmp_path):
-    proc = run("ablation.py", "compare", "--env", "Ant", "--epochs", "1", "--seeds", "1", "--workers", "2",
-               "--out", "g", "--extra", "--num-trajectories 2 --eval-trajectories 16", cwd=tmp_path)
-    assert "4 to run" in proc.stdout and "FAILED" not in proc.stdout
-    table = (tmp_path / "g" / "compare_table.md").read_text()
-    for method in ("IBOL", "DIAYN-L", "VALOR-L", "DADS-L"):  # the '-L' names on a linearizer
-        assert f"| {method} | 1 |" in table
-    for f in ("compare_vs_bins.png", "compare_returns.png", "compare_traces.png", "compare_curves.png"):
-        assert (tmp_path / "g" / f).stat().st_size > 10_000, f
-    m = json.loads((tmp_path / "g" / "ant_dads_s1" / "metrics.json").read_text())
-    assert m["env"] == "Ant" and m["external_return"]["n"] == 16 and m["visited_cells_1m"] >= 1
-
-
 def test_the_xyo_grid_is_figure_7():
     runs = ablation.xyo_grid((1,))
     assert [r.col for r in runs] == ["DIAYN-XYO", "VALOR-XYO", "DADS-XYO"]

@@ -5,6 +5,7 @@ the README's first screen holds the quick start, the picture and the file table.
 
 import ast
 import importlib
+import json
 import re
 import shlex
 import sys
@@ -65,24 +66,96 @@ def _module(script):
     return importlib.import_module(script.removesuffix(".py").split("/")[-1])
 
 
-@pytest.mark.parametrize("command", COMMANDS)
+GRIDS = [c for c in COMMANDS if shlex.split(c)[1] == "ablation.py"]
+SCRIPTS = [c for c in COMMANDS if c not in GRIDS]
+# A grid is tens of runs, so a grid command's tiny budget also shortens the grid: --epochs 2 everywhere; the
+# MuJoCo grids on one seed; the downstream grid on one task (the three tasks share every line but their
+# GoalTask, which tests/test_downstream.py checks); the xyo grid on DADS (DIAYN's and VALOR's --xyo runs are
+# in tests/test_baselines.py and in the commands above). Every run of the whole grid still parses, below.
+GRID_CUT = {"compare": [], "ibol": [], "baselines": [], "init": [], "coverage": ["--seeds", "1"],
+            "xyo": ["--seeds", "1", "--methods", "DADS"], "downstream": ["--seeds", "1", "--tasks", "AntGoal"]}
+COMPOSED = {"compare": "compare_table.md", "ibol": "ibol_traces.png", "baselines": "baselines_traces.png",
+            "init": "init_curves.png", "coverage": "coverage_coverage.png", "xyo": "xyo_traces.png",
+            "downstream": "downstream_curves.md"}
+
+
+@pytest.mark.parametrize("command", SCRIPTS)
 def test_every_command_block_runs_on_a_tiny_budget(command, tmp_path, monkeypatch):
     """In-process (the interpreter's start-up is most of a tiny run), from the repo root, as written plus the
-    tiny flags; ablation.py expands its grid (--dry-run) and every run it prints parses with its script's Args."""
+    tiny flags."""
     monkeypatch.chdir(REPO)  # the commands name checkpoints/ relative to the repo
     _, script, *args = shlex.split(command)
     module = _module(script)
-    if script == "ablation.py":
-        runs = module.main([*args, "--dry-run"])
-        assert runs, command
-        for r in runs:
-            printed = r.command(str(tmp_path / r.name), 1, [])
-            assert (REPO / printed[0]).is_file()
-            tyro.cli(_module(printed[0]).Args, args=printed[1:])
-        return
     run_dir = tmp_path / "r"
     module.main(tyro.cli(module.Args, args=[*args, *TINY[script], "--run-dir", str(run_dir)]))
     assert (run_dir / "metrics.json").is_file()
+
+
+def _run_grid(args, out):
+    """ablation.py ARGS on a tiny budget: expand the grid (--dry-run), run each printed run in-process with its
+    script's tiny flags, then ablation.py itself, which finds every run finished and composes the figure."""
+    ablation = _module("ablation.py")
+    runs = ablation.main([*args, "--out", str(out), "--dry-run"])
+    assert runs, args
+    for r in runs:
+        script, *printed = r.command(str(out / r.name), 1, [])
+        module = _module(script)
+        module.main(tyro.cli(module.Args, args=[*printed, *TINY[script]]))
+        assert ablation.is_finished(str(out / r.name), r.epochs), r.name
+    assert ablation.main([*args, "--out", str(out)]) == runs  # nothing left to run: it composes
+    return runs
+
+
+def _tiny_ant_compare(tmp_path_factory):
+    """The compare --env Ant grid of docs/ablation.md on one seed, made once for every xdist worker (a file
+    lock in the directory they share): its table, and the skills the downstream grid needs."""
+    import fcntl
+    import os
+
+    base = tmp_path_factory.getbasetemp()  # under xdist, gwN/ inside this session's folder
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "docs_ant_compare"
+    root.mkdir(exist_ok=True)
+    with open(root / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (root / "done").exists():
+            command = next(c for c in GRIDS if "compare --env Ant" in c)
+            _run_grid([*shlex.split(command)[2:], "--epochs", "2", "--seeds", "1"], root / "compare_Ant")
+            (root / "done").touch()
+    return root
+
+
+@pytest.mark.parametrize("command", GRIDS)
+def test_every_grid_command_runs_on_a_tiny_budget_and_composes(command, tmp_path, tmp_path_factory, monkeypatch,
+                                                               capsys):
+    """Each ablation.py command of the docs on a tiny budget (GRID_CUT), run by this test and composed by
+    ablation.py; and every run of the whole grid, as the command gives it, parses with its script's Args."""
+    monkeypatch.chdir(REPO)
+    _, _, *args = shlex.split(command)
+    grid, ablation = args[0], _module("ablation.py")
+    monkeypatch.setattr(ablation.STOP, "install", lambda: None)  # the test process keeps its own signals
+    skills_from = ["--skills-from", str(_tiny_ant_compare(tmp_path_factory))] if grid == "downstream" else []
+    for r in ablation.main([*args, *skills_from, "--out", str(tmp_path / "all"), "--dry-run"]):
+        printed = r.command(str(tmp_path / r.name), 1, [])
+        assert (REPO / printed[0]).is_file()
+        tyro.cli(_module(printed[0]).Args, args=printed[1:])
+    if "--ray" in args:  # the same runs as the grid without it (above); Ray itself: tests/test_ablation.py
+        return
+    if "compare" == grid and "--env" in args:
+        out = _tiny_ant_compare(tmp_path_factory) / "compare_Ant"
+        table = (out / "compare_table.md").read_text()
+        for method in ("IBOL", "DIAYN-L", "VALOR-L", "DADS-L"):  # the '-L' names on a linearizer
+            assert f"| {method} | 1 |" in table
+        for f in ("compare_vs_bins.png", "compare_returns.png", "compare_traces.png", "compare_curves.png"):
+            assert (out / f).stat().st_size > 10_000, f
+        m = json.loads((out / "ant_dads_s1" / "metrics.json").read_text())
+        assert m["env"] == "Ant" and m["external_return"]["n"] == 16 and m["visited_cells_1m"] >= 1
+        return
+    out = tmp_path / "g"
+    runs = _run_grid([*args, "--epochs", "2", *GRID_CUT[grid], *skills_from], out)
+    assert "composed" in capsys.readouterr().out
+    assert (out / COMPOSED[grid]).stat().st_size > 500, COMPOSED[grid]
+    if grid == "downstream":  # the four methods' skills, the goal space and random z
+        assert len(runs) == 6 and len((out / "downstream_curves.md").read_text().splitlines()) == 2 + 6
 
 
 LINK = re.compile(r"!?\[([^\]]*)\]\(([^)\s]+)\)")
