@@ -33,7 +33,6 @@ import os
 import sys
 
 import numpy as np
-from scipy.stats import entropy as _scipy_entropy
 
 PAPER_BINS = 32  # appendix I.6
 LOW_BIAS_BINS = 8
@@ -74,8 +73,13 @@ def joint_symbol(q: np.ndarray, bins: int) -> np.ndarray:
 
 
 def entropy(symbols: np.ndarray) -> float:
-    """Plug-in entropy in nats of a discrete sample (N,)."""
-    return float(_scipy_entropy(np.unique(symbols, return_counts=True)[1]))
+    """Plug-in entropy in nats of a discrete sample (N,): H = -sum_k p_k log p_k over the counts' frequencies.
+
+    Bit for bit scipy.stats.entropy of the counts (tests/test_metrics.py), without importing scipy.stats,
+    which costs every script's start-up 1.5 s here: the same division and pairwise sum, and the C library's
+    log (math.log, as scipy.special.entr uses) rather than np.log, whose SIMD loop can differ in the last bit."""
+    p = np.unique(symbols, return_counts=True)[1] / len(symbols)
+    return float(np.sum(-(p * np.array([math.log(x) for x in p.tolist()]))))
 
 
 def mutual_info(a: np.ndarray, b: np.ndarray) -> float:

@@ -275,3 +275,7 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
     rows = [line for line in out.splitlines() if line.strip().startswith("1 ")]
     assert f"{ibol.PRESETS['PointEnv']['epochs']} ep." in out and len(rows) == 4, out  # 3 cases + the other checkout
     assert any(f"{REPO.name}: defaults" in r for r in rows) and all(r.count("%)") == 5 for r in rows), out
+    out = run("benchmarks/startup.py", "--rounds", "1", "--only", "metrics.py", "pointenv.py", "--against", REPO,
+              cwd=tmp_path).stdout
+    rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()[2:]}
+    assert set(rows) == {"metrics.py", "pointenv.py"} and all(len(r) == 3 and r[0] > 0 for r in rows.values()), out

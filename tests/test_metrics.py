@@ -155,3 +155,17 @@ def test_cli_table_and_bin_figure(tmp_path):
 def test_cli_missing_samples_is_a_clear_error(tmp_path):
     proc = run("metrics.py", "nowhere", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_entropy_is_scipys_bit_for_bit():
+    """metrics.entropy stands in for scipy.stats.entropy of the counts (which costs every start-up 1.5 s):
+    the same float64 value, to the last bit, on designed and random samples."""
+    from scipy.stats import entropy as scipy_entropy
+
+    assert M.entropy(np.zeros(7, dtype=np.int64)) == 0.0
+    assert M.entropy(np.arange(8)) == pytest.approx(math.log(8), abs=1e-15)
+    rng = np.random.default_rng(0)
+    for i in range(300):
+        n, k = int(rng.integers(1, 20000)), int(rng.integers(1, 5000))
+        sym = rng.integers(0, k, size=n) if i % 2 else (rng.standard_normal(n) * k).astype(np.int64)
+        assert M.entropy(sym) == float(scipy_entropy(np.unique(sym, return_counts=True)[1])), i
