@@ -4,8 +4,10 @@ resolves; every code link (`name` L12-34 -> file.py#L12-L34) points inside the f
 the README's first screen holds the quick start, the picture and the file table."""
 
 import ast
+import fcntl
 import importlib
 import json
+import os
 import re
 import shlex
 import sys
@@ -69,10 +71,10 @@ def _module(script):
 GRIDS = [c for c in COMMANDS if shlex.split(c)[1] == "ablation.py"]
 SCRIPTS = [c for c in COMMANDS if c not in GRIDS]
 # A grid is tens of runs, so a grid command's tiny budget also shortens the grid: --epochs 2 everywhere; the
-# MuJoCo grids on one seed; the downstream grid on one task (the three tasks share every line but their
+# PointEnv comparison on two seeds (enough for its mean and std), the MuJoCo grids on one; the downstream grid on one task (the three tasks share every line but their
 # GoalTask, which tests/test_downstream.py checks); the xyo grid on DADS (DIAYN's and VALOR's --xyo runs are
 # in tests/test_baselines.py and in the commands above). Every run of the whole grid still parses, below.
-GRID_CUT = {"compare": [], "ibol": [], "baselines": [], "init": [], "coverage": ["--seeds", "1"],
+GRID_CUT = {"compare": ["--seeds", "1", "2"], "ibol": [], "baselines": [], "init": [], "coverage": ["--seeds", "1"],
             "xyo": ["--seeds", "1", "--methods", "DADS"], "downstream": ["--seeds", "1", "--tasks", "AntGoal"]}
 COMPOSED = {"compare": "compare_table.md", "ibol": "ibol_traces.png", "baselines": "baselines_traces.png",
             "init": "init_curves.png", "coverage": "coverage_coverage.png", "xyo": "xyo_traces.png",
@@ -109,9 +111,6 @@ def _run_grid(args, out):
 def _tiny_ant_compare(tmp_path_factory):
     """The compare --env Ant grid of docs/ablation.md on one seed, made once for every xdist worker (a file
     lock in the directory they share): its table, and the skills the downstream grid needs."""
-    import fcntl
-    import os
-
     base = tmp_path_factory.getbasetemp()  # under xdist, gwN/ inside this session's folder
     root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "docs_ant_compare"
     root.mkdir(exist_ok=True)
