@@ -75,9 +75,9 @@ def joint_symbol(q: np.ndarray, bins: int) -> np.ndarray:
 def entropy(symbols: np.ndarray) -> float:
     """Plug-in entropy in nats of a discrete sample (N,): H = -sum_k p_k log p_k over the counts' frequencies.
 
-    Bit for bit scipy.stats.entropy of the counts (tests/test_metrics.py), without importing scipy.stats,
-    which costs every script's start-up 1.5 s here: the same division and pairwise sum, and the C library's
-    log (math.log, as scipy.special.entr uses) rather than np.log, whose SIMD loop can differ in the last bit."""
+    Bit for bit scipy.stats.entropy of the counts (tests/test_metrics.py) without importing scipy.stats (2.8 s
+    of metrics.py's 3.3 s import beside two runs, benchmarks/startup.py): the same division and pairwise sum,
+    and the C library's log (math.log, as scipy.special.entr uses), not np.log (its SIMD loop can differ)."""
     p = np.unique(symbols, return_counts=True)[1] / len(symbols)
     return float(np.sum(-(p * np.array([math.log(x) for x in p.tolist()]))))
 

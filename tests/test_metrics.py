@@ -158,7 +158,7 @@ def test_cli_missing_samples_is_a_clear_error(tmp_path):
 
 
 def test_entropy_is_scipys_bit_for_bit():
-    """metrics.entropy stands in for scipy.stats.entropy of the counts (which costs every start-up 1.5 s):
+    """metrics.entropy stands in for scipy.stats.entropy of the counts (most of metrics.py's import time):
     the same float64 value, to the last bit, on designed and random samples."""
     from scipy.stats import entropy as scipy_entropy
 
