@@ -661,10 +661,11 @@ def main(args: Args):
                                 alpha=f"{log_alpha.exp().item():.3f}", q=f"{q_loss.item():.3g}",
                                 pi=f"{pi_loss.item():.3g}", sps=f"{sps:.0f}", refresh=False)
             last = done_epochs == args.epochs
-            saved = done_epochs % args.checkpoint_every == 0 or last
+            evaluating = last or (args.eval_every and done_epochs % args.eval_every == 0)
+            saved = done_epochs % args.checkpoint_every == 0 or evaluating  # the evaluation reads the export
             if saved:
                 checkpoint(done_epochs)
-            if last or (args.eval_every and done_epochs % args.eval_every == 0):
+            if evaluating:
                 result = evaluate(args, lin_path, run_dir, done_epochs)
                 writer.add_scalar("eval/coverage", result["coverage"], done_epochs)
                 writer.add_scalar("eval/coverage_random", result["coverage_random"], done_epochs)

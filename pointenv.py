@@ -638,7 +638,14 @@ class LinearizedBatch:
         self.loc_range = None  # no fixed range on MuJoCo: the metrics fall back to min-max
         env.close()
         self.np_random, _ = seeding.np_random(seed)
-        ctx = mp.get_context("spawn")  # no fork: torch's thread pools do not survive it
+        # The workers are forked by a forkserver where the platform has one: the server imports the main
+        # script once, and every worker of every batch is a fork of it. Under "spawn" each worker of each
+        # batch imported the script again (torch, matplotlib, ...: seconds; benchmarks/worker_start.py). No
+        # plain fork of this process: torch's thread pools do not survive it, and the server has run no op.
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(method)
+        if method == "forkserver":  # read when the server starts, once per process
+            ctx.set_forkserver_preload(["__main__", __name__, "torch"])
         self._conns, self._procs = [], []
         for _ in range(workers):
             parent, child = ctx.Pipe()

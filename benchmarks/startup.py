@@ -1,5 +1,6 @@
-"""Start-up seconds of every script: the imports a run pays before its first epoch, and again in every worker
-process it spawns (multiprocessing's spawn imports the script anew).
+"""Start-up seconds of every script: the imports a run pays before its first epoch, and once more for its
+worker processes (pointenv's forkserver imports the script once; where there is no forkserver, multiprocessing's
+spawn imports it anew in every worker: benchmarks/worker_start.py).
 
     python benchmarks/startup.py [--rounds 5] [--against OTHER_CHECKOUT] [--only metrics.py ibol.py]
 

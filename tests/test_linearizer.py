@@ -101,6 +101,22 @@ def test_cli_end_to_end_with_buffer_and_1d_location(tmp_path):
     assert {int(s["step"]) for s in opt["pi"]["state"].values()} == {8}
 
 
+def test_an_evaluation_between_checkpoints_reads_the_linearizer_of_its_epoch(tmp_path):
+    """--eval-every N off the checkpoints (every 100 epochs) evaluates the weights of its own epoch: each
+    evaluation writes the checkpoint and export it reads. Before, the epoch-2 evaluation below found no
+    linearizer.pt2, and a later one would have read the export of the last checkpoint."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run("linearizer_sac.py", "--env", "HalfCheetah", *TINY_LIN, "--run-dir", "two", cwd=tmp_path)  # 2 epochs
+    four = [*TINY_LIN[2:], "--epochs", "4", "--eval-every", "2"]
+    run("linearizer_sac.py", "--env", "HalfCheetah", *four, "--run-dir", "four", cwd=tmp_path)
+    events = EventAccumulator(str(tmp_path / "four")).Reload()
+    seen = {k: {e.step: e.value for e in events.Scalars(k)} for k in ("eval/coverage", "eval/coverage_random")}
+    assert set(seen["eval/coverage"]) == {2, 4}
+    m = json.loads((tmp_path / "two" / "metrics.json").read_text())  # the same first 2 epochs, evaluated last
+    assert (seen["eval/coverage"][2], seen["eval/coverage_random"][2]) == (m["coverage"], m["coverage_random"])
+
+
 def test_checkpoint_loads_without_linearizer_sac(tiny_linearizer, tmp_path):
     code = f"""
 import sys, numpy as np, torch
@@ -279,3 +295,6 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
               cwd=tmp_path).stdout
     rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()[2:]}
     assert set(rows) == {"metrics.py", "pointenv.py"} and all(len(r) == 3 and r[0] > 0 for r in rows.values()), out
+    out = run("benchmarks/worker_start.py", "--rounds", "1", "--only", "ibol", "--workers", "1", cwd=tmp_path).stdout
+    rows = [line.split() for line in out.splitlines()[2:]]
+    assert len(rows) == 1 and rows[0][0] == "ibol" and float(rows[0][1]) > 0, out

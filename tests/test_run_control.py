@@ -140,12 +140,23 @@ def test_non_finite_weights_are_never_checkpointed(capsys):
     assert e.value.code == 1 and "non-finite weights in net after epoch 7; not written" in capsys.readouterr().err
 
 
+def worker_pids(pid):
+    """The pids of process pid's LinearizedBatch workers: the children of its multiprocessing forkserver
+    (pointenv's start method on Linux), or its own spawned children where it has none."""
+    def children(p):
+        out = subprocess.run(["pgrep", "-P", str(p)], capture_output=True, text=True).stdout.split()
+        return [(int(c), open(f"/proc/{c}/cmdline").read()) for c in out]
+    server = [c for c, cmd in children(pid) if "forkserver" in cmd]
+    if server:
+        return sorted(c for c, _ in children(server[0]))
+    return sorted(c for c, cmd in children(pid) if "spawn_main" in cmd)
+
+
 def test_a_killed_worker_is_one_line_within_seconds(tiny_linearizer, tmp_path):
     proc = start("ibol.py", *TINY["ibol.py"], "--env", "Ant", "--linearizer", tiny_linearizer / "linearizer.pt2",
                  "--checkpoint-every", "1", "--run-dir", "w", cwd=tmp_path)
     wait_for(tmp_path / "w" / "checkpoint.pt", proc)
-    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
-    workers = [int(c) for c in children if "spawn_main" in open(f"/proc/{c}/cmdline").read()]
+    workers = worker_pids(proc.pid)
     assert len(workers) == 2
     os.kill(workers[1], signal.SIGKILL)
     t0 = time.time()
