@@ -640,7 +640,7 @@ class LinearizedBatch:
         self.np_random, _ = seeding.np_random(seed)
         # The workers are forked by a forkserver where the platform has one: the server imports the main
         # script once, and every worker of every batch is a fork of it. Under "spawn" each worker of each
-        # batch imported the script again (torch, matplotlib, ...: seconds; benchmarks/worker_start.py). No
+        # batch imported the script again (torch, matplotlib, ...: seconds; benchmarks/startup.py run:). No
         # plain fork of this process: torch's thread pools do not survive it, and the server has run no op.
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(method)

@@ -1,18 +1,22 @@
-"""Start-up seconds of every script: the imports a run pays before its first epoch, and once more for its
-worker processes (pointenv's forkserver imports the script once; where there is no forkserver, multiprocessing's
-spawn imports it anew in every worker: benchmarks/worker_start.py).
+"""Start-up seconds: the imports a run pays before its first epoch, and the worker processes it starts.
 
     python benchmarks/startup.py [--rounds 5] [--against OTHER_CHECKOUT] [--only metrics.py ibol.py]
+    python benchmarks/startup.py --rounds 2 --only run:linearizer run:ibol [--workers 2] [--against DIR]
 
-Each round runs `python -c "import MODULE"` for every script (and for metrics.py and pointenv.py alone) in a
-fresh interpreter, this checkout and, with --against, the other one in turn, so that both meet the same
-machine load; the figure is the minimum over the rounds, in seconds.
+A script name (metrics.py, ibol.py, ...) times `python -c "import MODULE"` in a fresh interpreter. A run:NAME
+times a tiny MuJoCo run end to end (a few epochs and trajectories, an evaluation every epoch or two), whose time
+is mostly starting the `pointenv.LinearizedBatch` workers of its rollouts and of each evaluation (two batches):
+pointenv's forkserver imports the script once per run, where multiprocessing's spawn imported it anew in every
+worker of every batch. Each round times every item in this checkout and, with --against, in the other one in
+turn, so that both meet the same machine load; the figure is the minimum over the rounds, in seconds. Use
+--against with the parent commit for a before/after pair.
 """
 
 import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
@@ -20,6 +24,15 @@ MODULES = {"metrics.py": ("", "metrics"), "pointenv.py": ("", "pointenv"), "ibol
            "linearizer_sac.py": ("", "linearizer_sac"), "downstream.py": ("", "downstream"),
            "baselines/diayn.py": ("baselines", "diayn"), "baselines/valor.py": ("baselines", "valor"),
            "baselines/dads.py": ("baselines", "dads")}
+# run:NAME: (script, its flags)
+RUNS = {
+    "run:linearizer": ("linearizer_sac.py", ["--env", "Ant", "--epochs", "4", "--eval-every", "2", "--trajectories",
+                                             "2", "--hidden", "32", "--eval-trajectories", "6", "--norm-trajectories",
+                                             "2", "--batch-size", "64", "--grad-steps", "4"]),
+    "run:ibol": ("ibol.py", ["--env", "Ant", "--linearizer", "checkpoints/ant_linearizer.pt2", "--epochs", "2",
+                             "--eval-every", "1", "--num-trajectories", "4", "--num-u-samples", "8",
+                             "--num-z-samples", "2", "--eval-trajectories", "16", "--threads", "1"]),
+}
 
 
 def seconds(repo: str, folder: str, module: str) -> float:
@@ -31,17 +44,35 @@ def seconds(repo: str, folder: str, module: str) -> float:
     return time.perf_counter() - t0
 
 
+def run_seconds(repo: str, script: str, flags: list, workers: int) -> float:
+    """One tiny run of script in repo (its run directory in a fresh temporary folder), in wall-clock seconds."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, os.path.join(repo, script), *flags, "--workers", str(workers),
+               "--run-dir", os.path.join(tmp, "run")]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, env=env, cwd=repo, capture_output=True, text=True)
+        dt = time.perf_counter() - t0
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or [""])[-1]
+        print(f"startup.py: error: {' '.join(cmd)} failed in {repo}: {last}", file=sys.stderr)
+        sys.exit(1)
+    return dt
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--against", default=None, metavar="DIR", help="another checkout, timed in turn with this one")
-    p.add_argument("--only", nargs="+", default=list(MODULES), metavar="FILE", help=f"a subset of {' '.join(MODULES)}")
+    p.add_argument("--only", nargs="+", default=list(MODULES), metavar="ITEM",
+                   help=f"a subset of {' '.join([*MODULES, *RUNS])} (default: the imports)")
+    p.add_argument("--workers", type=int, default=2, help="the runs' LinearizedBatch workers (their default 2)")
     a = p.parse_args(argv)
-    unknown = [f for f in a.only if f not in MODULES]
+    unknown = [f for f in a.only if f not in MODULES and f not in RUNS]
     if unknown:
-        p.error(f"unknown script {', '.join(unknown)}; known: {', '.join(MODULES)}")
-    if a.rounds < 1:
-        p.error("--rounds must be >= 1")
+        p.error(f"unknown item {', '.join(unknown)}; known: {', '.join([*MODULES, *RUNS])}")
+    if a.rounds < 1 or a.workers < 1:
+        p.error("--rounds and --workers must be >= 1")
     if a.against and not os.path.isfile(os.path.join(a.against, "metrics.py")):
         print(f"startup.py: error: --against {a.against}: no metrics.py there", file=sys.stderr)
         sys.exit(2)
@@ -49,11 +80,12 @@ def main(argv=None):
     best = {(r, f): float("inf") for r in repos for f in a.only}
     for _ in range(a.rounds):
         for f in a.only:
-            folder, module = MODULES[f]
             for r, repo in repos.items():
-                best[r, f] = min(best[r, f], seconds(repo, folder, module))
-    print(f"import seconds, the minimum of {a.rounds} rounds" + (f"; against = {a.against}" if a.against else ""))
-    print(f"{'script':22s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
+                t = seconds(repo, *MODULES[f]) if f in MODULES else run_seconds(repo, *RUNS[f], a.workers)
+                best[r, f] = min(best[r, f], t)
+    print(f"seconds (imports; runs: wall-clock at --workers {a.workers}), the minimum of {a.rounds} rounds"
+          + (f"; against = {a.against}" if a.against else ""))
+    print(f"{'item':22s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
     for f in a.only:
         row = f"{f:22s} {best['this', f]:7.2f}"
         if a.against:
