@@ -2,6 +2,7 @@
 
     python benchmarks/startup.py [--rounds 5] [--against OTHER_CHECKOUT] [--only metrics.py ibol.py]
     python benchmarks/startup.py --rounds 2 --only run:linearizer run:ibol [--workers 2] [--against DIR]
+    python benchmarks/startup.py --rounds 2 --only tests:test_ibol.py tests:test_checkpoints.py [--against DIR]
 
 A script name (metrics.py, ibol.py, ...) times `python -c "import MODULE"` in a fresh interpreter. A run:NAME
 times a tiny MuJoCo run end to end (a few epochs and trajectories, an evaluation every epoch or two), whose time
@@ -10,6 +11,11 @@ pointenv's forkserver imports the script once per run, where multiprocessing's s
 worker of every batch. Each round times every item in this checkout and, with --against, in the other one in
 turn, so that both meet the same machine load; the figure is the minimum over the rounds, in seconds. Use
 --against with the parent commit for a before/after pair.
+
+A tests:FILE times `python -m pytest -q -n 0 tests/FILE` in one process: most tests run a script as a user
+would, and each such run used to pay the imports above in a new interpreter. tests/conftest.py's `run` now forks
+each from one warm interpreter that imported torch and the rest once (tests/warm_start.py); a checkout without
+it (the parent commit, or IBOL_TESTS_COLD=1) starts each script cold.
 """
 
 import argparse
@@ -33,6 +39,22 @@ RUNS = {
                              "--eval-every", "1", "--num-trajectories", "4", "--num-u-samples", "8",
                              "--num-z-samples", "2", "--eval-trajectories", "16", "--threads", "1"]),
 }
+
+
+def tests_seconds(repo: str, test_file: str) -> float:
+    """One pytest process running tests/test_file of repo, in wall-clock seconds (not an xdist worker's, if the
+    benchmark itself runs under pytest)."""
+    env = {k: v for k, v in os.environ.items()
+           if k != "PYTHONPATH" and not k.startswith(("PYTEST_XDIST", "PYTEST_CURRENT"))}
+    cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", os.path.join("tests", test_file)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, cwd=repo, capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if proc.returncode != 0:
+        last = (proc.stdout.strip().splitlines() or [""])[-1]
+        print(f"startup.py: error: {' '.join(cmd)} failed in {repo}: {last}", file=sys.stderr)
+        sys.exit(1)
+    return dt
 
 
 def seconds(repo: str, folder: str, module: str) -> float:
@@ -65,12 +87,14 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--against", default=None, metavar="DIR", help="another checkout, timed in turn with this one")
     p.add_argument("--only", nargs="+", default=list(MODULES), metavar="ITEM",
-                   help=f"a subset of {' '.join([*MODULES, *RUNS])} (default: the imports)")
+                   help=f"a subset of {' '.join([*MODULES, *RUNS])} and tests:FILE (default: the imports)")
     p.add_argument("--workers", type=int, default=2, help="the runs' LinearizedBatch workers (their default 2)")
     a = p.parse_args(argv)
-    unknown = [f for f in a.only if f not in MODULES and f not in RUNS]
+    tests = sorted(f for f in os.listdir(os.path.join(REPO, "tests")) if f.startswith("test_") and f.endswith(".py"))
+    unknown = [f for f in a.only if f not in MODULES and f not in RUNS and f.removeprefix("tests:") not in tests]
     if unknown:
-        p.error(f"unknown item {', '.join(unknown)}; known: {', '.join([*MODULES, *RUNS])}")
+        p.error(f"unknown item {', '.join(unknown)}; known: {', '.join([*MODULES, *RUNS])}, tests:FILE for a FILE "
+                f"of tests/ ({', '.join(tests)})")
     if a.rounds < 1 or a.workers < 1:
         p.error("--rounds and --workers must be >= 1")
     if a.against and not os.path.isfile(os.path.join(a.against, "metrics.py")):
@@ -81,13 +105,15 @@ def main(argv=None):
     for _ in range(a.rounds):
         for f in a.only:
             for r, repo in repos.items():
-                t = seconds(repo, *MODULES[f]) if f in MODULES else run_seconds(repo, *RUNS[f], a.workers)
+                t = (seconds(repo, *MODULES[f]) if f in MODULES else run_seconds(repo, *RUNS[f], a.workers)
+                     if f in RUNS else tests_seconds(repo, f.removeprefix("tests:")))
                 best[r, f] = min(best[r, f], t)
-    print(f"seconds (imports; runs: wall-clock at --workers {a.workers}), the minimum of {a.rounds} rounds"
+    print(f"seconds (imports; runs: wall-clock at --workers {a.workers}; tests: wall-clock), the minimum of "
+          f"{a.rounds} rounds"
           + (f"; against = {a.against}" if a.against else ""))
-    print(f"{'item':22s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
+    print(f"{'item':30s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
     for f in a.only:
-        row = f"{f:22s} {best['this', f]:7.2f}"
+        row = f"{f:30s} {best['this', f]:7.2f}"
         if a.against:
             row += f" {best['against', f]:8.2f} {best['against', f] - best['this', f]:6.2f}"
         print(row)

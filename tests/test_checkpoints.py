@@ -2,12 +2,10 @@
 and they move the agent the way their goal (or skill) says."""
 
 import shutil
-import subprocess
-import sys
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, run
 
 SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2"}
 
@@ -36,8 +34,7 @@ def test_shipped_linearizer_loads_without_its_script_and_moves_along_its_goal(tm
     shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
     shutil.copy(path, tmp_path / SHIPPED[env])
     (tmp_path / "probe.py").write_text(PROBE)
-    proc = subprocess.run([sys.executable, "probe.py", env, SHIPPED[env]], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
+    proc = run("probe.py", env, SHIPPED[env], cwd=tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr
     name, macro_step, goal_dims, *dx = proc.stdout.split()
     assert name == env and macro_step == "10"
@@ -106,8 +103,7 @@ def test_shipped_skill_policy_loads_without_its_script_and_its_skills_go_apart(t
         shutil.copy(REPO / "checkpoints" / f, tmp_path / f)
     shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
     (tmp_path / "probe.py").write_text(SKILL_PROBE)
-    proc = subprocess.run([sys.executable, "probe.py", env, SKILLS[env], SHIPPED[env]], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    proc = run("probe.py", env, SKILLS[env], SHIPPED[env], cwd=tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr
     name, method, dim_z, spread = proc.stdout.split()
     assert (name, method, dim_z) == (env, "IBOL", "2")

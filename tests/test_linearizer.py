@@ -295,6 +295,7 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
               cwd=tmp_path).stdout
     rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()[2:]}
     assert set(rows) == {"metrics.py", "pointenv.py"} and all(len(r) == 3 and r[0] > 0 for r in rows.values()), out
-    out = run("benchmarks/startup.py", "--rounds", "1", "--only", "run:ibol", "--workers", "1", cwd=tmp_path).stdout
+    out = run("benchmarks/startup.py", "--rounds", "1", "--only", "run:ibol", "tests:test_pointenv.py", "--workers",
+              "1", cwd=tmp_path).stdout
     rows = [line.split() for line in out.splitlines()[2:]]
-    assert len(rows) == 1 and rows[0][0] == "run:ibol" and float(rows[0][1]) > 0, out
+    assert [r[0] for r in rows] == ["run:ibol", "tests:test_pointenv.py"] and all(float(r[1]) > 0 for r in rows), out
