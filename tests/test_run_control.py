@@ -71,8 +71,8 @@ def test_a_signal_stops_at_an_epoch_boundary_and_the_printed_resume_is_bit_exact
     assert 0 < stopped_at < total and torch.load(tmp_path / "x" / "checkpoint.pt", weights_only=True)["epoch"] == stopped_at
     assert not (tmp_path / "x" / "metrics.json").exists()  # stopped before the final evaluation
     cmd = shlex.split(line.split("resume with: ")[1])  # the exact command the line gives
-    assert cmd[0] == "python"
-    resumed = subprocess.run([sys.executable, *cmd[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert cmd[0] == "python" and os.path.isfile(os.path.join(tmp_path, cmd[1])), cmd  # runs where it is printed
+    resumed = run(cmd[1], *cmd[2:], cwd=tmp_path, check=False)
     assert resumed.returncode == 0, resumed.stderr
     run(script, *TINY[script], "--run-dir", "y", cwd=tmp_path)  # the same run, uninterrupted
     assert filecmp.cmp(tmp_path / "x" / "metrics.json", tmp_path / "y" / "metrics.json", shallow=False)
