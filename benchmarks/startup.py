@@ -47,11 +47,16 @@ def tests_seconds(repo: str, test_file: str) -> float:
     env = {k: v for k, v in os.environ.items()
            if k != "PYTHONPATH" and not k.startswith(("PYTEST_XDIST", "PYTEST_CURRENT"))}
     cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", os.path.join("tests", test_file)]
+    return timed(cmd, repo, env, "stdout")  # pytest's summary line is its last line of stdout
+
+
+def timed(cmd: list, repo: str, env: dict, report: str = "stderr") -> float:
+    """Wall-clock seconds of cmd run in repo; on failure one line (the last of its stdout or stderr), exit 1."""
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, cwd=repo, capture_output=True, text=True)
     dt = time.perf_counter() - t0
     if proc.returncode != 0:
-        last = (proc.stdout.strip().splitlines() or [""])[-1]
+        last = (getattr(proc, report).strip().splitlines() or [""])[-1]
         print(f"startup.py: error: {' '.join(cmd)} failed in {repo}: {last}", file=sys.stderr)
         sys.exit(1)
     return dt
@@ -72,14 +77,7 @@ def run_seconds(repo: str, script: str, flags: list, workers: int) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, os.path.join(repo, script), *flags, "--workers", str(workers),
                "--run-dir", os.path.join(tmp, "run")]
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, env=env, cwd=repo, capture_output=True, text=True)
-        dt = time.perf_counter() - t0
-    if proc.returncode != 0:
-        last = (proc.stderr.strip().splitlines() or [""])[-1]
-        print(f"startup.py: error: {' '.join(cmd)} failed in {repo}: {last}", file=sys.stderr)
-        sys.exit(1)
-    return dt
+        return timed(cmd, repo, env)
 
 
 def main(argv=None):

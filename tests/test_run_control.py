@@ -190,3 +190,33 @@ def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folde
     assert not list((tmp_path / "g").glob("*.interrupted-*"))  # resumed, not moved aside and restarted
     # (that a resumed run equals the uninterrupted one is checked per script by the signal test above)
     assert torch.load(tmp_path / "g" / name / "checkpoint.pt", weights_only=True)["epoch"] == 150
+
+
+PROBE = """
+import os, sys
+print(__name__, os.getcwd(), sys.argv[1:], sys.path[0], os.environ.get("IBOL_PROBE"))
+print(sorted(m for m in ("pointenv", "metrics", "ibol", "conftest") if m in sys.modules))
+if sys.argv[1] == "exit":
+    sys.exit(3)
+if sys.argv[1] == "raise":
+    raise ValueError("probe")
+"""
+
+
+@pytest.mark.parametrize("mode", ["exit", "raise", "ok"])
+def test_a_warm_run_is_the_same_process_as_a_cold_one(tmp_path, monkeypatch, mode):
+    """conftest.run forks each script from a warm interpreter (tests/warm_start.py): the script sees the same
+    __name__, cwd, argv, sys.path[0], environment and no module of the repo, and ends with the same exit status
+    and output as in a new interpreter (IBOL_TESTS_COLD=1), a SystemExit or a traceback included."""
+    (tmp_path / "probe.py").write_text(PROBE)
+    monkeypatch.setenv("IBOL_PROBE", "set by the test")
+    warm = run("probe.py", mode, "a b", cwd=tmp_path, check=False)
+    monkeypatch.setenv("IBOL_TESTS_COLD", "1")
+    cold = run("probe.py", mode, "a b", cwd=tmp_path, check=False)
+    assert warm.returncode == cold.returncode == {"exit": 3, "raise": 1, "ok": 0}[mode]
+    assert warm.stdout == cold.stdout, (warm.stdout, cold.stdout)
+    first, second = cold.stdout.splitlines()
+    here = os.path.realpath(tmp_path)
+    assert first == f"__main__ {here} ['{mode}', 'a b'] {here} set by the test" and second == "[]", first
+    last = lambda p: p.stderr.strip().splitlines()[-1] if p.stderr.strip() else ""  # noqa: E731
+    assert last(warm) == last(cold) == ("ValueError: probe" if mode == "raise" else "")

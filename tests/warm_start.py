@@ -61,6 +61,6 @@ os.environ.clear()
 os.environ.update(request["env"])
 script = request["script"]
 sys.argv = [script, *request["args"]]
-sys.path[0] = os.path.dirname(os.path.abspath(script))
+sys.path[0] = os.path.dirname(os.path.realpath(script))  # as CPython: the folder of a symlinked script's target
 del request, requests, replies, line, pid
 runpy.run_path(script, run_name="__main__")
