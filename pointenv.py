@@ -138,6 +138,7 @@ class PointBatch:
         """Apply actions (n, 2) -> next states (n, 2)."""
         self.state = point_step(self.state, action, self.bound)
         self.trace, self.done = self.state[:, None].copy(), np.zeros(len(self.state), bool)
+        self.terminated = self.done  # PointEnv never ends
         self.reward = np.zeros(len(self.state))  # PointEnv's reward is always 0
         return self.state.copy()
 
@@ -556,7 +557,7 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
     try:
         policy = load_linearizer(checkpoint, name)[0] if checkpoint else None
         loc = list(MUJOCO[name]["loc_dims"])
-        envs, obs, done = [], None, None
+        envs, obs, done, fell = [], None, None, None
         while True:
             cmd, data = conn.recv()
             if cmd == "reset":  # data: one seed per env
@@ -565,7 +566,7 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
                 for e, s in zip(envs, data):
                     e.action_space.seed(int(s))  # the random-action baseline is seeded too
                 obs = np.stack([e.reset(seed=int(s))[0] for e, s in zip(envs, data)]).astype(np.float32)
-                done = np.zeros(len(data), bool)
+                done, fell = np.zeros(len(data), bool), np.zeros(len(data), bool)  # fell: terminated, not truncated
                 conn.send(("ok", obs))
             elif cmd == "step":  # data: goals (n, D); returns obs, the location at every inner step, done,
                 goals = torch.as_tensor(data, dtype=torch.float32)  # and the env's reward summed over the steps
@@ -582,15 +583,15 @@ def _linearized_worker(conn, name: str, checkpoint: str | None, macro_step: int)
                             actions = policy(torch.as_tensor(obs[live]), goals[live]).numpy()
                     for i, a in zip(live, actions):
                         o, r, term, trunc, _ = envs[i].step(a)
-                        obs[i], done[i] = o, term or trunc
+                        obs[i], done[i], fell[i] = o, term or trunc, term
                         reward[i] += r
                     trace[:, k:] = obs[:, None, loc]
-                conn.send(("ok", (obs.copy(), trace, done.copy(), reward)))
+                conn.send(("ok", (obs.copy(), trace, done.copy(), fell.copy(), reward)))
             elif cmd == "act":  # data: raw env actions (n, A), one env step of each live env (no linearizer)
                 for i in np.flatnonzero(~done):
                     o, _, term, trunc, _ = envs[i].step(data[i])
-                    obs[i], done[i] = o, term or trunc
-                conn.send(("ok", (obs.copy(), done.copy())))
+                    obs[i], done[i], fell[i] = o, term or trunc, term
+                conn.send(("ok", (obs.copy(), done.copy(), fell.copy())))
             elif cmd == "close":
                 conn.close()
                 return
@@ -611,8 +612,9 @@ class LinearizedBatch:
     The action is a goal g in [-1, 1]^G (G = the checkpoint's goal dims) held for `macro_step` inner steps
     of the frozen deterministic linearizer (checkpoint=None: uniform random inner actions, the coverage
     baseline); an env that terminates holds its last observation. After `step`, `trace`
-    (n, macro_step, len(loc_dims)) holds the location at every inner step and `done` (n,) which envs have
-    ended, and `reward` (n,) the env's own reward (gymnasium's v5 reward with the settings of MUJOCO)
+    (n, macro_step, len(loc_dims)) holds the location at every inner step, `done` (n,) which envs have
+    ended (a fall or the time limit at the horizon's last inner step), `terminated` (n,) which of them fell
+    (gymnasium's terminated: no value after it, where the time limit has one), and `reward` (n,) the env's own reward (gymnasium's v5 reward with the settings of MUJOCO)
     summed over the inner steps of the macro step: the external return of appendix G. Each worker steps a
     whole batch per message: one process per env pays a pipe round trip per step, slower on two cores.
     `act` steps the raw envs once with given actions instead (linearizer_sac.py's own rollouts, --workers).
@@ -695,16 +697,17 @@ class LinearizedBatch:
     def step(self, goals: np.ndarray) -> np.ndarray:
         for i, idx in enumerate(self._split):
             self._send(i, ("step", np.asarray(goals, np.float32)[idx]))
-        obs, trace, done, reward = zip(*[self._recv(i) for i in range(len(self._conns))])
+        obs, trace, done, fell, reward = zip(*[self._recv(i) for i in range(len(self._conns))])
         self.trace, self.done, self.reward = np.concatenate(trace), np.concatenate(done), np.concatenate(reward)
+        self.terminated = np.concatenate(fell)
         return np.concatenate(obs)
 
     def act(self, actions: np.ndarray) -> np.ndarray:
-        """One raw env step of every live env with its action (n, A) -> obs (n, D); `done` as after `step`."""
+        """One raw env step of every live env with its action (n, A) -> obs (n, D); `done`, `terminated` as after `step`."""
         for i, idx in enumerate(self._split):
             self._send(i, ("act", np.asarray(actions, np.float32)[idx]))
-        obs, done = zip(*[self._recv(i) for i in range(len(self._conns))])
-        self.done = np.concatenate(done)
+        obs, done, fell = zip(*[self._recv(i) for i in range(len(self._conns))])
+        self.done, self.terminated = np.concatenate(done), np.concatenate(fell)
         return np.concatenate(obs)
 
     def close(self, force: bool = False):

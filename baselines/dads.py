@@ -351,11 +351,13 @@ def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndar
 @torch.no_grad()
 def collect(args, env, pi, norm, low, high):
     """args.num_trajectories trajectories with the stochastic policy -> raw states (N, T+1, obs), skills
-    (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination)."""
+    (N, d), actions in (0, 1) (N, T, A), alive mask (N, T) (0 after a termination), and done (N, T): 1 at the
+    action after which the episode terminated (a fall, gymnasium's `terminated`; the time limit at the horizon
+    is not terminal, so the last transition of an episode that runs to the end still bootstraps)."""
     n, device = args.num_trajectories, low.device  # --device: the networks' (the env's arrays go there)
     s = torch.from_numpy(env.reset(n)).to(device)
     z = torch.randn(n, args.dim_z, device=device)
-    states, xs, alive = [s], [], []
+    states, xs, alive, done = [s], [], [], []
     live = torch.ones(n, device=device)
     for _ in range(env.horizon):
         x, _ = pi.sample(views(args, env, norm, s)[0], z)
@@ -363,8 +365,9 @@ def collect(args, env, pi, norm, low, high):
         states.append(s)
         xs.append(x)
         alive.append(live.clone())
+        done.append(live * torch.as_tensor(env.terminated, dtype=torch.float32, device=device))  # fell at this step
         live = live * torch.as_tensor(~env.done, dtype=torch.float32, device=device)  # PointBatch and LinearizedBatch
-    return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
+    return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1), torch.stack(done, 1)
 
 
 @torch.no_grad()
@@ -519,14 +522,12 @@ def main(args: Args):
     eval_seconds = 0.0
     try:
         for epoch in bar:
-            states, z, xs, alive = collect(args, env, pi, norm, low, high)
+            states, z, xs, alive, done = collect(args, env, pi, norm, low, high)
             if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
                 ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
                 norm.update(states[torch.cat([torch.ones_like(alive[:, :1]), alive], 1) > 0] if ended else states,
                             args.ema_rate)
             horizon = xs.shape[1]
-            done = torch.zeros(len(z), horizon, device=device)  # terminations only: the time limit is not terminal
-            done[:, :-1] = alive[:, :-1] - alive[:, 1:]
             keep = alive.reshape(-1) > 0
             new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
                    "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),

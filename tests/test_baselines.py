@@ -5,6 +5,7 @@ import math
 import shutil
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -140,6 +141,41 @@ def test_valor_logs_the_entropy_of_the_action_in_minus_one_one():
     with torch.no_grad():
         _, log_p_y = pi.sample(obs[0].expand(200_000, -1), z.expand(200_000, -1))
     assert info["charts/entropy"] == pytest.approx(-log_p_y.mean().item(), abs=0.01)
+
+
+class _FallingEnv:
+    """A batch env of 3 that moves by the action, with pointenv.LinearizedBatch's flags: env 0 runs to the
+    time limit (done at the last step, never terminated), env 1 falls at its 2nd step, env 2 at its 4th and
+    last step (terminated as well as at the time limit); an env that ended holds its state."""
+    horizon, loc_dims = 4, (0, 1)
+
+    def reset(self, n):
+        self.t, self.s = 0, np.zeros((n, 2), np.float32)
+        return self.s.copy()
+
+    def step(self, a):
+        held = np.array([False, self.t >= 2, False])
+        self.t += 1
+        self.s = np.where(held[:, None], self.s, self.s + a).astype(np.float32)
+        self.terminated = np.array([False, self.t >= 2, self.t == 4])
+        self.done = self.terminated | (self.t == self.horizon)
+        return self.s.copy()
+
+
+@pytest.mark.parametrize("module", [diayn, dads], ids=["diayn", "dads"])
+def test_sac_baselines_bootstrap_the_time_limit_but_not_a_fall_at_the_last_step(module):
+    """done (the Q target's 1 - done) marks the step after which an episode fell, the last step included;
+    the time limit at the horizon is not terminal (the earlier rule alive[t] - alive[t+1] could not see a
+    fall at the last step, and bootstrapped it as a time limit)."""
+    torch.manual_seed(0)
+    args = module.Args(num_trajectories=3, dim_z=2, hidden=8)
+    pi = module.BetaPolicy(2, 2, 2, 8)
+    norm = module.ObsNormalizer(torch.zeros(2), torch.ones(2))
+    low, high = torch.full((2,), -1.0), torch.full((2,), 1.0)
+    states, z, xs, alive, done = module.collect(args, _FallingEnv(), pi, norm, low, high)
+    assert alive.tolist() == [[1, 1, 1, 1], [1, 1, 0, 0], [1, 1, 1, 1]]
+    assert done.tolist() == [[0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 1]]
+    assert states.shape == (3, 5, 2) and xs.shape == (3, 4, 2) and z.shape == (3, 2)
 
 
 def test_diayn_entropy_is_automatic_from_appendix_i4_values():

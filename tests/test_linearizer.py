@@ -149,6 +149,7 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
         for _ in range(batch.horizon):
             obs2 = batch.step(np.zeros((3, 29), np.float32))
         assert obs2.shape == (3, 29) and batch.trace.shape == (3, 10, 2) and batch.done.all()
+        assert not batch.terminated.any()  # the time limit ended them: done, not terminated
         np.testing.assert_allclose(batch.trace[:, -1], obs2[:, :2], rtol=1e-6)
     finally:
         batch.close()

@@ -66,7 +66,7 @@ def test_a_humanoid_that_falls_holds_its_last_state():
             for i in np.flatnonzero(was_done):  # ended before this macro step
                 np.testing.assert_array_equal(obs[i], before[i])
                 np.testing.assert_array_equal(batch.trace[i], np.repeat(before[i][None, :2], 10, 0))
-                assert batch.reward[i] == 0.0
+                assert batch.reward[i] == 0.0 and batch.terminated[i]  # a fall (600 < 1000 steps): terminated
                 held += 1
             if held >= 3:
                 break
