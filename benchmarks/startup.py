@@ -41,13 +41,12 @@ RUNS = {
 }
 
 
-def tests_seconds(repo: str, test_file: str) -> float:
-    """One pytest process running tests/test_file of repo, in wall-clock seconds (not an xdist worker's, if the
-    benchmark itself runs under pytest)."""
+def clean_env(**extra) -> dict:
+    """This process's environment without PYTHONPATH (each item sets its own path) and without pytest-xdist's
+    variables (if the benchmark itself runs under pytest), plus `extra`."""
     env = {k: v for k, v in os.environ.items()
            if k != "PYTHONPATH" and not k.startswith(("PYTEST_XDIST", "PYTEST_CURRENT"))}
-    cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", os.path.join("tests", test_file)]
-    return timed(cmd, repo, env, "stdout")  # pytest's summary line is its last line of stdout
+    return {**env, **extra}
 
 
 def timed(cmd: list, repo: str, env: dict, report: str = "stderr") -> float:
@@ -62,22 +61,33 @@ def timed(cmd: list, repo: str, env: dict, report: str = "stderr") -> float:
     return dt
 
 
-def seconds(repo: str, folder: str, module: str) -> float:
+def import_seconds(repo: str, folder: str, module: str) -> float:
     """One fresh interpreter importing the module from repo (its folder first on the path, the repo second)."""
     path = os.pathsep.join([os.path.join(repo, folder), repo])
-    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, "PYTHONPATH": path}
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", f"import {module}"], env=env, check=True, cwd=repo)
-    return time.perf_counter() - t0
+    return timed([sys.executable, "-c", f"import {module}"], repo, clean_env(PYTHONPATH=path))
 
 
 def run_seconds(repo: str, script: str, flags: list, workers: int) -> float:
     """One tiny run of script in repo (its run directory in a fresh temporary folder), in wall-clock seconds."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, os.path.join(repo, script), *flags, "--workers", str(workers),
                "--run-dir", os.path.join(tmp, "run")]
-        return timed(cmd, repo, env)
+        return timed(cmd, repo, clean_env())
+
+
+def tests_seconds(repo: str, test_file: str) -> float:
+    """One pytest process running tests/test_file of repo, in wall-clock seconds."""
+    cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", os.path.join("tests", test_file)]
+    return timed(cmd, repo, clean_env(), "stdout")  # pytest's summary line is its last line of stdout
+
+
+def item_seconds(repo: str, item: str, workers: int) -> float:
+    """The seconds of one item (an import, a run:NAME or a tests:FILE) in repo."""
+    if item in MODULES:
+        return import_seconds(repo, *MODULES[item])
+    if item in RUNS:
+        return run_seconds(repo, *RUNS[item], workers)
+    return tests_seconds(repo, item.removeprefix("tests:"))
 
 
 def main(argv=None):
@@ -103,9 +113,7 @@ def main(argv=None):
     for _ in range(a.rounds):
         for f in a.only:
             for r, repo in repos.items():
-                t = (seconds(repo, *MODULES[f]) if f in MODULES else run_seconds(repo, *RUNS[f], a.workers)
-                     if f in RUNS else tests_seconds(repo, f.removeprefix("tests:")))
-                best[r, f] = min(best[r, f], t)
+                best[r, f] = min(best[r, f], item_seconds(repo, f, a.workers))
     print(f"seconds (imports; runs: wall-clock at --workers {a.workers}; tests: wall-clock), the minimum of "
           f"{a.rounds} rounds"
           + (f"; against = {a.against}" if a.against else ""))
