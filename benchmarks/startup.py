@@ -12,7 +12,7 @@ worker of every batch. Each round times every item in this checkout and, with --
 turn, so that both meet the same machine load; the figure is the minimum over the rounds, in seconds. Use
 --against with the parent commit for a before/after pair.
 
-A tests:FILE times `python -m pytest -q -n 0 tests/FILE` in one process: most tests run a script as a user
+A tests:FILE times `python -m pytest -q -n 0 tests/FILE` in one process (tests:FILE::TEST, one test of it): most tests run a script as a user
 would, and each such run used to pay the imports above in a new interpreter. tests/conftest.py's `run` now forks
 each from one warm interpreter that imported torch and the rest once (tests/warm_start.py); a checkout without
 it (the parent commit, or IBOL_TESTS_COLD=1) starts each script cold.
@@ -76,7 +76,7 @@ def run_seconds(repo: str, script: str, flags: list, workers: int) -> float:
 
 
 def tests_seconds(repo: str, test_file: str) -> float:
-    """One pytest process running tests/test_file of repo, in wall-clock seconds."""
+    """One pytest process running tests/test_file (or a node id FILE::TEST) of repo, in wall-clock seconds."""
     cmd = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider", os.path.join("tests", test_file)]
     return timed(cmd, repo, clean_env(), "stdout")  # pytest's summary line is its last line of stdout
 
@@ -95,14 +95,15 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--against", default=None, metavar="DIR", help="another checkout, timed in turn with this one")
     p.add_argument("--only", nargs="+", default=list(MODULES), metavar="ITEM",
-                   help=f"a subset of {' '.join([*MODULES, *RUNS])} and tests:FILE (default: the imports)")
+                   help=f"a subset of {' '.join([*MODULES, *RUNS])}, tests:FILE and tests:FILE::TEST (default: the imports)")
     p.add_argument("--workers", type=int, default=2, help="the runs' LinearizedBatch workers (their default 2)")
     a = p.parse_args(argv)
     tests = sorted(f for f in os.listdir(os.path.join(REPO, "tests")) if f.startswith("test_") and f.endswith(".py"))
-    unknown = [f for f in a.only if f not in MODULES and f not in RUNS and f.removeprefix("tests:") not in tests]
+    unknown = [f for f in a.only if f not in MODULES and f not in RUNS
+               and not (f.startswith("tests:") and f.removeprefix("tests:").split("::")[0] in tests)]
     if unknown:
         p.error(f"unknown item {', '.join(unknown)}; known: {', '.join([*MODULES, *RUNS])}, tests:FILE for a FILE "
-                f"of tests/ ({', '.join(tests)})")
+                f"of tests/ ({', '.join(tests)}), or tests:FILE::TEST for one test")
     if a.rounds < 1 or a.workers < 1:
         p.error("--rounds and --workers must be >= 1")
     if a.against and not os.path.isfile(os.path.join(a.against, "metrics.py")):
@@ -117,9 +118,10 @@ def main(argv=None):
     print(f"seconds (imports; runs: wall-clock at --workers {a.workers}; tests: wall-clock), the minimum of "
           f"{a.rounds} rounds"
           + (f"; against = {a.against}" if a.against else ""))
-    print(f"{'item':30s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
+    w = max(30, *map(len, a.only))
+    print(f"{'item':{w}s} {'this':>7s}" + (f" {'against':>8s} {'saved':>6s}" if a.against else ""))
     for f in a.only:
-        row = f"{f:30s} {best['this', f]:7.2f}"
+        row = f"{f:{w}s} {best['this', f]:7.2f}"
         if a.against:
             row += f" {best['against', f]:8.2f} {best['against', f] - best['this', f]:6.2f}"
         print(row)

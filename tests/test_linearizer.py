@@ -296,7 +296,8 @@ def test_benchmarks_run_and_print_every_figure(tmp_path):
               cwd=tmp_path).stdout
     rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()[2:]}
     assert set(rows) == {"metrics.py", "pointenv.py"} and all(len(r) == 3 and r[0] > 0 for r in rows.values()), out
-    out = run("benchmarks/startup.py", "--rounds", "1", "--only", "run:ibol", "tests:test_pointenv.py", "--workers",
-              "1", cwd=tmp_path).stdout
+    one_test = "tests:test_metrics.py::test_coverage"  # a whole file runs the same way, only longer
+    out = run("benchmarks/startup.py", "--rounds", "1", "--only", "run:ibol", one_test, "--workers", "1",
+              cwd=tmp_path).stdout
     rows = [line.split() for line in out.splitlines()[2:]]
-    assert [r[0] for r in rows] == ["run:ibol", "tests:test_pointenv.py"] and all(float(r[1]) > 0 for r in rows), out
+    assert [r[0] for r in rows] == ["run:ibol", one_test] and all(float(r[1]) > 0 for r in rows), out
