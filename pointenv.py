@@ -614,8 +614,9 @@ class LinearizedBatch:
     baseline); an env that terminates holds its last observation. After `step`, `trace`
     (n, macro_step, len(loc_dims)) holds the location at every inner step, `done` (n,) which envs have
     ended (a fall or the time limit at the horizon's last inner step), `terminated` (n,) which of them fell
-    (gymnasium's terminated: no value after it, where the time limit has one), and `reward` (n,) the env's own reward (gymnasium's v5 reward with the settings of MUJOCO)
-    summed over the inner steps of the macro step: the external return of appendix G. Each worker steps a
+    (gymnasium's terminated: no value after it, where the time limit has one), and `reward` (n,) the env's
+    own reward (gymnasium's v5 reward with the settings of MUJOCO) summed over the inner steps of the macro
+    step: the external return of appendix G. Each worker steps a
     whole batch per message: one process per env pays a pipe round trip per step, slower on two cores.
     `act` steps the raw envs once with given actions instead (linearizer_sac.py's own rollouts, --workers).
     """
@@ -703,7 +704,8 @@ class LinearizedBatch:
         return np.concatenate(obs)
 
     def act(self, actions: np.ndarray) -> np.ndarray:
-        """One raw env step of every live env with its action (n, A) -> obs (n, D); `done`, `terminated` as after `step`."""
+        """One raw env step of every live env with its action (n, A) -> obs (n, D); `done` and `terminated`
+        as after `step`."""
         for i, idx in enumerate(self._split):
             self._send(i, ("act", np.asarray(actions, np.float32)[idx]))
         obs, done, fell = zip(*[self._recv(i) for i in range(len(self._conns))])

@@ -12,10 +12,10 @@ worker of every batch. Each round times every item in this checkout and, with --
 turn, so that both meet the same machine load; the figure is the minimum over the rounds, in seconds. Use
 --against with the parent commit for a before/after pair.
 
-A tests:FILE times `python -m pytest -q -n 0 tests/FILE` in one process (tests:FILE::TEST, one test of it): most tests run a script as a user
-would, and each such run used to pay the imports above in a new interpreter. tests/conftest.py's `run` now forks
-each from one warm interpreter that imported torch and the rest once (tests/warm_start.py); a checkout without
-it (the parent commit, or IBOL_TESTS_COLD=1) starts each script cold.
+A tests:FILE times `python -m pytest -q -n 0 tests/FILE` in one process (tests:FILE::TEST: one test of it);
+most tests run a script as a user would, and each such run used to pay the imports above in a new interpreter.
+tests/conftest.py's `run` now forks each from one warm interpreter that imported torch and the rest once
+(tests/warm_start.py); a checkout without it (the parent commit, or IBOL_TESTS_COLD=1) starts each script cold.
 """
 
 import argparse
@@ -95,7 +95,8 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--against", default=None, metavar="DIR", help="another checkout, timed in turn with this one")
     p.add_argument("--only", nargs="+", default=list(MODULES), metavar="ITEM",
-                   help=f"a subset of {' '.join([*MODULES, *RUNS])}, tests:FILE and tests:FILE::TEST (default: the imports)")
+                   help=f"a subset of {' '.join([*MODULES, *RUNS])}, tests:FILE and tests:FILE::TEST "
+                        "(default: the imports)")
     p.add_argument("--workers", type=int, default=2, help="the runs' LinearizedBatch workers (their default 2)")
     a = p.parse_args(argv)
     tests = sorted(f for f in os.listdir(os.path.join(REPO, "tests")) if f.startswith("test_") and f.endswith(".py"))
