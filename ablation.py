@@ -401,6 +401,11 @@ def compose_traces(runs, out: str, title: str, path: str):
     return path
 
 
+def n_seeds(n: int) -> str:
+    """A legend's count: '1 seed', '2 seeds'."""
+    return f"{n} seed" + ("s" if n != 1 else "")
+
+
 def load_curve(run_dir: str) -> list[dict]:
     """The evaluations of a run (curve.jsonl, one line per evaluation), in epoch order."""
     try:
@@ -437,7 +442,7 @@ def compose_curves(runs, out: str, path: str):
                                                                          chance[j], minutes[j])
         for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
             x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
-            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label[method]} ({len(curves)} seeds)")
+            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label[method]} ({n_seeds(len(curves))})")
             ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
             ax.plot(x, chance, ":", color=color)
     if not drawn:
@@ -594,7 +599,7 @@ def compose_downstream(runs, out: str, path: str):
                 drawn = True
                 x = np.array([p["env_steps"] for p in curves[0][:n]]) / 1e6
                 y = np.array([[p["return"] for p in c[:n]] for c in curves])
-                ax.plot(x, y.mean(0), "-", color=f"C{i % 10}", label=f"{col} ({len(curves)} seeds)")
+                ax.plot(x, y.mean(0), "-", color=f"C{i % 10}", label=f"{col} ({n_seeds(len(curves))})")
                 ax.fill_between(x, y.min(0), y.max(0), color=f"C{i % 10}", alpha=0.2)
             done = []
             for r in mine:
