@@ -349,7 +349,8 @@ class LSTMBetaPolicy(nn.Module):
 
     def forward(self, s: torch.Tensor, state=None):
         """s (N, T, obs) -> [alpha, beta] (N, T, 2 * act), and the LSTM state to continue from."""
-        h, state = self.lstm(s, state)
+        with torch.autocast(s.device.type, enabled=False):  # float32 under --bf16, as the encoder's LSTM
+            h, state = self.lstm(s.float(), state)
         return F.softplus(self.head(h).float()) + 1.05, state
 
 
@@ -377,12 +378,15 @@ class TrajectoryEncoder(nn.Module):
         """states (N, T', obs) -> mean, std (N, dim_z). lengths (N,): each trajectory's states up to its end
         (a termination, appendix I.2); the LSTM reads only those and the mean pools over them ([code] the
         encoder reads each path at its own length). None: every trajectory is T' long."""
-        if lengths is None:
-            h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
-        else:
-            packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True, enforce_sorted=False)
-            h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
-            h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)  # (N, 2 * hidden)
+        with torch.autocast(states.device.type, enabled=False):  # --bf16: the LSTM stays in float32 (oneDNN has
+            states = states.float()  # no bf16 LSTM on CPUs without AVX512-BF16); the FC layers below autocast
+            if lengths is None:
+                h = self.lstm(states)[0].mean(1)  # (N, 2 * hidden)
+            else:
+                packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True,
+                                                           enforce_sorted=False)
+                h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # 0 past the end
+                h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)  # (N, 2 * hidden)
         return self.mean(h).float(), self.log_std(h).float().exp()
 
 

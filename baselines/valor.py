@@ -247,12 +247,15 @@ class TrajectoryEncoder(nn.Module):
     def forward(self, states: torch.Tensor, lengths: Optional[torch.Tensor] = None):
         """states (N, T', obs) -> mean, std (N, dim_z). lengths (N,): each trajectory's states up to its end
         (a termination); the LSTM reads only those and the mean pools over them. None: all T' long."""
-        if lengths is None:
-            h = self.lstm(states)[0].mean(1)
-        else:
-            packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True, enforce_sorted=False)
-            h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # zeros past the end
-            h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)
+        with torch.autocast(states.device.type, enabled=False):  # --bf16: the LSTM stays in float32 (oneDNN has
+            states = states.float()  # no bf16 LSTM on CPUs without AVX512-BF16); the MLPs below autocast
+            if lengths is None:
+                h = self.lstm(states)[0].mean(1)
+            else:
+                packed = nn.utils.rnn.pack_padded_sequence(states, lengths.cpu(), batch_first=True,
+                                                           enforce_sorted=False)
+                h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # 0 past the end
+                h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)
         return self.mean(h).float(), self.log_std(h).float().exp()  # float32 under --bf16
 
 

@@ -155,9 +155,12 @@ def test_a_trajectory_that_ends_early_counts_only_its_live_steps():
     padded = {k: v[1:] for k, v in batch.items()}
     loss_short, info_short = _losses(args, nets, short)
     loss_padded, info_padded = _losses(args, nets, padded)
-    assert loss_padded == pytest.approx(loss_short, rel=1e-6, abs=1e-6)
+    # float32 rounding only: the padded batch goes through the packed LSTM, the short one through the plain
+    # (oneDNN) LSTM, whose sums round differently by CPU (1.3e-6 relative on an AVX2 machine); on this case the
+    # encoder reading past the end moves the loss by 9 %, the losses without the alive mask by a factor of 4
+    assert loss_padded == pytest.approx(loss_short, rel=1e-5, abs=1e-5)
     for k in info_short:
-        assert info_padded[k] == pytest.approx(info_short[k], rel=1e-6, abs=1e-6), k
+        assert info_padded[k] == pytest.approx(info_short[k], rel=1e-5, abs=1e-5), k
 
     # garbage past the end of the second trajectory: bit-identical losses for the whole batch
     loss_a, info_a = _losses(args, nets, batch)
