@@ -6,34 +6,28 @@
   python ablation.py compare --env Ant   # the same with the '-L' baselines on the shipped linearizer, plus
                                          # appendix G's figure 5 (external returns)
   python ablation.py xyo         # appendix I.2, figure 7: DIAYN-, VALOR-, DADS-XYO on the Ant linearizer
-  python ablation.py init        # SPEC 8c: IBOL with PyTorch's or the authors' init, u shared or per pair
+  python ablation.py init        # IBOL with PyTorch's or the authors' init ([code]), u shared or per pair
   python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
   python ablation.py downstream  # appendix I.5: the meta-controller on every task with each method's skills
                                  # (those of the compare grids' runs), the goal space and random z
 
-Each grid expands into runs of ibol.py, baselines/*.py or linearizer_sac.py with the flags of the paper's
-figure, written to OUT/NAME (default runs/ablation/GRID/NAME). Runs go to --workers local processes (one
-torch thread each), or with --ray ADDRESS to an existing Ray cluster (`ray` is imported only then; the
-run directories come back as tarballs). A run whose directory already holds its final metrics.json is
-skipped, and an interrupted run continues from its checkpoint.pt (`--resume`), so running the same command
-again resumes the grid where it stopped; an unfinished directory without a checkpoint (or any, with
---ray) is moved aside to NAME.interrupted-TIME and its run starts again. Ctrl-C or SIGTERM is passed on
-to the running runs, which stop at their next epoch boundary with a checkpoint. A lock file keeps a
-second runner off the same output directory. When the runs are done, the grid's figure is composed from
-their outputs (`eval_samples.npz`, `metrics.json`), and `--compose-only` redraws it.
+Each grid expands into runs of the repo's scripts with the flags of the paper's figure, written to
+OUT/NAME (default runs/ablation/GRID/NAME) by --workers local processes. The same command again skips
+finished runs and resumes interrupted ones from their checkpoint.pt (one without a checkpoint is moved
+aside and rerun); Ctrl-C or SIGTERM stops the running runs at an epoch boundary with a checkpoint. The
+figure is composed from the runs' outputs at the end; --compose-only redraws it (docs/ablation.md).
 """
 
 from __future__ import annotations
 
 import argparse
 import fcntl
-import io
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
-import tarfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -43,8 +37,10 @@ from typing import Optional
 import numpy as np
 
 import metrics
+import runs as shared_runs  # `runs` names a grid's list of runs in this file
 
 REPO = os.path.dirname(os.path.abspath(__file__))
+fail = functools.partial(shared_runs.fail, "ablation.py")  # fail(msg): one line on stderr, exit status 2
 
 
 @dataclass
@@ -111,17 +107,16 @@ def baselines_grid(seeds, epochs=None):
     return runs
 
 
-COMPARE_EPOCHS = 500  # 1.6 M env steps: DADS and DIAYN take 4-7 minutes per run here
+COMPARE_EPOCHS = 500  # 1.6 M env steps (docs/ablation.md: the wall-clock of every run)
 CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curves
 METHODS = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py", "DADS": "baselines/dads.py"}
 SHIPPED_LINEARIZERS = {"Ant": "checkpoints/ant_linearizer.pt2", "HalfCheetah": "checkpoints/halfcheetah_linearizer.pt2"}
 # The MuJoCo grid's budget is what two cores give in 90 minutes: 300 epochs x 16 trajectories x 200 env steps
-# = 0.96 M env steps per run (ibol.py's own small preset trains 1000 epochs). An evaluation (2049 rollouts of
-# 200 steps, 0.41 M env steps) costs about 4.5 minutes on one worker beside another run, as much as 130
-# epochs of VALOR's training, so the curves have two points: epochs 150 and 300.
+# = 0.96 M env steps per run; an evaluation (2049 rollouts, 0.41 M env steps) costs as much as 130 epochs of
+# VALOR's training, so the curves have two points (docs/ablation.md).
 MUJOCO_COMPARE_EPOCHS = 300
 MUJOCO_CURVE_POINTS = 2
-# seconds per epoch on the Ant linearizer, two runs side by side on 1 worker each (charts/SPS, 3200 env steps)
+# relative seconds per epoch on the Ant linearizer (charts/SPS, docs/ablation.md): the longest runs start first
 MUJOCO_COST = {"IBOL": 1.2, "DIAYN": 2.9, "VALOR": 1.6, "DADS": 3.45}
 
 
@@ -149,7 +144,7 @@ def xyo_grid(seeds, epochs=None, env="Ant", methods=None):
     dynamics), at the compare grid's epochs and evaluations."""
     runs = compare_grid(seeds, epochs, env=env, methods=[m for m in (methods or METHODS) if m != "IBOL"])
     for r in runs:
-        r.name, r.col = r.name.replace(f"_s", "_xyo_s", 1), f"{r.group}-XYO"
+        r.name, r.col = r.name.replace("_s", "_xyo_s", 1), f"{r.group}-XYO"
         r.args = [*r.args, "--xyo"]
     return runs
 
@@ -161,7 +156,7 @@ INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "sh
 
 def init_grid(seeds, epochs=None):
     """IBOL on PointEnv with PyTorch's and the authors' initialization, and the marginal's u shared or drawn
-    per (s, g) pair (SPEC 8c): learning curves over seeds (600 epochs, evaluated every 100)."""
+    per (s, g) pair as the authors' code does: learning curves over seeds (600 epochs, evaluated every 100)."""
     epochs = epochs or 600
     every = str(max(epochs // 6, 1))
     return [Run(f"ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
@@ -312,62 +307,46 @@ def run_local(runs, out: str, workers: int, threads: int, extra=()):
                   f"{' (resumed)' if next(r for r in runs if r.name == name).resume else ''}", flush=True)
 
 
-def _ray_task(cmd: list[str], name: str) -> tuple[int, bytes, str]:
-    """On a Ray worker: run the script in a scratch directory and return the run directory as a tarball."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        run_dir = os.path.join(tmp, name)
-        proc = subprocess.run([sys.executable, cmd[0], *cmd[1:-1], run_dir], capture_output=True, text=True)
-        buf = io.BytesIO()
-        if os.path.isdir(run_dir):
-            with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-                tar.add(run_dir, arcname=name)
-        return proc.returncode, buf.getvalue(), proc.stdout[-2000:] + proc.stderr[-2000:]
-
-
-def run_ray(runs, out: str, address: str, threads: int, extra=()):
-    """Send the runs to a Ray cluster (the repo travels as the job's working_dir) and unpack their
-    directories into `out`."""
-    import ray
-
-    if not ray.is_initialized():
-        ray.init(address=address, runtime_env={"working_dir": REPO, "excludes": ["runs/", ".git/"]})
-    task = ray.remote(num_cpus=threads)(_ray_task)
-    futures = {task.remote(r.command("RUN_DIR", threads, extra), r.name): r for r in runs}
-    for ref in futures:
-        rc, tarball, log = ray.get(ref)
-        r = futures[ref]
-        with open(os.path.join(out, f"{r.name}.log"), "w") as f:
-            f.write(log)
-        if tarball:
-            with tarfile.open(fileobj=io.BytesIO(tarball), mode="r:gz") as tar:
-                tar.extractall(out, filter="data")
-        print(f"  {r.name}: {'done' if rc == 0 else f'FAILED (exit {rc}, see {r.name}.log)'} (ray)", flush=True)
-
-
 # ----------------------------------------------------------------------------------------------------
 # composing the figures
+def subplots(*grid, figsize, **kwargs):
+    """(figure, axes) as pyplot.subplots gives them, on a Figure outside pyplot: no display, nothing to close;
+    matplotlib is imported only to compose a figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kwargs)
+
+
+def save(fig, path: str, dpi: int = 100):
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+
+
+def load_metrics(run_dir: str):
+    """A finished run's metrics.json, or None."""
+    try:
+        with open(os.path.join(run_dir, "metrics.json")) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
 def load_run(run_dir: str):
     """(eval samples, metrics) of a finished run, or None."""
     try:
         with np.load(os.path.join(run_dir, "eval_samples.npz")) as f:
             samples = {k: f[k] for k in f.files}
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return samples, json.load(f)
     except (OSError, ValueError):
         return None
+    m = load_metrics(run_dir)
+    return None if m is None else (samples, m)
 
 
 def compose_traces(runs, out: str, title: str, path: str):
     """A grid of x-y traces laid out like the paper's figure: one panel per (row, column)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows, cols = list(dict.fromkeys(r.row for r in runs)), list(dict.fromkeys(r.col for r in runs))
-    fig, axes = plt.subplots(len(rows), len(cols), figsize=(3 * len(cols), 3 * len(rows)), squeeze=False)
+    fig, axes = subplots(len(rows), len(cols), squeeze=False, figsize=(3 * len(cols), 3 * len(rows)))
     for ax in axes.flat:
         ax.set_axis_off()
     for r in runs:
@@ -379,11 +358,7 @@ def compose_traces(runs, out: str, title: str, path: str):
             ax.set(xticks=[], yticks=[])
             continue
         samples, m = loaded
-        two_d = samples["traces"].shape[-1] == 2  # 1-d locations (HalfCheetah): x against the step
-        for tr, c in zip(samples["traces"], metrics.skill_colors(samples["z_fixed"])):
-            xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
-            ax.plot(xs, ys, color=c, lw=0.9)
-            ax.plot(xs[-1], ys[-1], "o", color=c, ms=2)
+        two_d = metrics.draw_traces(ax, samples["traces"], samples["z_fixed"], lw=0.9, ms=2)
         if m.get("low_bias_ranges") == "fixed":  # PointEnv: the reachable square, the same in every panel
             lim = samples["s_low_range"]
             ax.set(xlim=tuple(lim[0]), ylim=tuple(lim[1]), xticks=[], yticks=[], aspect="equal")
@@ -395,15 +370,12 @@ def compose_traces(runs, out: str, title: str, path: str):
     for j, col in enumerate(cols):
         axes[0, j].set_title(f"{col}\n{axes[0, j].get_title()}", fontsize=9)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save(fig, path, dpi=90)
     return path
 
 
 def n_seeds(n: int) -> str:
-    """A legend's count: '1 seed', '2 seeds'."""
-    return f"{n} seed" + ("s" if n != 1 else "")
+    return f"{n} seed" + ("s" if n != 1 else "")  # a legend's count: '1 seed', '2 seeds'
 
 
 def load_curve(run_dir: str) -> list[dict]:
@@ -420,12 +392,7 @@ def load_curve(run_dir: str) -> list[dict]:
 def compose_curves(runs, out: str, path: str):
     """Learning curves: the low-bias I(Z;S_T) of every method against env steps and against training
     wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = subplots(1, 2, figsize=(11, 4))
     label = {r.group: r.col or r.group for r in runs}  # the column names: DIAYN-L on a linearizer
     drawn, table = False, {}
     for i, method in enumerate(dict.fromkeys(r.group for r in runs)):
@@ -446,7 +413,6 @@ def compose_curves(runs, out: str, path: str):
             ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
             ax.plot(x, chance, ":", color=color)
     if not drawn:
-        plt.close(fig)
         return None
     axes[0].set(xlabel="env steps (millions)", ylabel="low-bias I(Z; S_T), nats")
     axes[1].set(xlabel="training wall-clock, minutes (evaluations excluded)")
@@ -455,9 +421,7 @@ def compose_curves(runs, out: str, path: str):
     axes[0].legend(fontsize=8)
     fig.suptitle("learning curves: low-bias I (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), mean over "
                  "seeds, shaded min-max; dotted: chance (z permuted)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
     methods = list(dict.fromkeys(m for row in table.values() for m in row))
     lines = ["| epoch | env steps | " + " | ".join(f"{label[m]}: low-bias I (chance), train min" for m in methods) + " |",
              "|---|---|" + "---|" * len(methods)]
@@ -475,34 +439,30 @@ def compose_curves(runs, out: str, path: str):
 def compose_compare(runs, out: str, path_prefix: str):
     """Appendix I.6: metrics with ranges pooled over all runs, the appendix F bin sweep, and a table of
     mean and standard deviation over seeds per method (chance levels included)."""
-    done = [r for r in runs if load_run(os.path.join(out, r.name)) is not None]
+    own = {r.name: m for r in runs if (m := load_run(os.path.join(out, r.name)))}  # each run's own metrics.json
+    done = [r for r in runs if r.name in own]
     if not done:
         return None
     results = metrics.main([*(os.path.join(out, r.name) for r in done), "--out", f"{path_prefix}_vs_bins.png",
                             "--json", f"{path_prefix}_pooled.json"])
-    keys = [("I(Z;S_T)", "paper", "mi"), ("chance", "paper", "chance.mi"), ("SEPIN@1", "paper", "sepin@1"),
-            ("chance", "paper", "chance.sepin@1"), ("WSEPIN", "paper", "wsepin"), ("chance", "paper", "chance.wsepin"),
-            ("low-bias I", "low_bias", "mi"), ("chance", "low_bias", "chance.mi")]
 
-    def get(res, part, key):
-        v = res[part]
-        for k in key.split("."):
-            v = v[k]
-        return v
+    def pooled(*key):  # a figure of the pooled-range results of run `name`
+        return lambda name: functools.reduce(lambda v, k: v[k], key, results[name])
 
-    own = {r.name: load_run(os.path.join(out, r.name))[1] for r in done}  # each run's own metrics.json
-    extra = [("1 m cells", lambda m: m.get("visited_cells_1m")),
-             ("external return", lambda m: m.get("external_return", {}).get("mean"))]
-    digits = [3] * len(keys) + [0, 1]  # nats to 3 decimals, cells whole, returns to 1 decimal
-    lines = ["| method | seeds | " + " | ".join(k[0] for k in keys + extra) + " |",
-             "|---|---|" + "---|" * (len(keys) + len(extra))]
+    columns = [("I(Z;S_T)", pooled("paper", "mi")), ("chance", pooled("paper", "chance", "mi")),
+               ("SEPIN@1", pooled("paper", "sepin@1")), ("chance", pooled("paper", "chance", "sepin@1")),
+               ("WSEPIN", pooled("paper", "wsepin")), ("chance", pooled("paper", "chance", "wsepin")),
+               ("low-bias I", pooled("low_bias", "mi")), ("chance", pooled("low_bias", "chance", "mi")),
+               ("1 m cells", lambda name: own[name][1].get("visited_cells_1m")),
+               ("external return", lambda name: own[name][1].get("external_return", {}).get("mean"))]
+    digits = [3] * 8 + [0, 1]  # nats to 3 decimals, cells whole, returns to 1 decimal
+    lines = ["| method | seeds | " + " | ".join(c[0] for c in columns) + " |", "|---|---|" + "---|" * len(columns)]
     for method in dict.fromkeys(r.col for r in done):  # the column name: DIAYN-L on a linearizer
-        rs = [results[r.name] for r in done if r.col == method]
-        columns = [np.array([get(x, part, key) for x in rs], dtype=float) for _, part, key in keys]
-        columns += [np.array([f(own[r.name]) for r in done if r.col == method], dtype=float) for _, f in extra]
+        names = [r.name for r in done if r.col == method]
+        values = [np.array([f(n) for n in names], dtype=float) for _, f in columns]
         cells = [("n/a" if np.isnan(v).any() else f"{v.mean():.{d}f} ± {v.std():.{d}f}" if len(v) > 1
-                  else f"{v[0]:.{d}f}") for v, d in zip(columns, digits)]
-        lines.append(f"| {method} | {len(rs)} | " + " | ".join(cells) + " |")
+                  else f"{v[0]:.{d}f}") for v, d in zip(values, digits)]
+        lines.append(f"| {method} | {len(names)} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)
     with open(f"{path_prefix}_table.md", "w") as f:
         f.write(f"Ranges pooled over the {len(done)} runs (appendix I.6); paper protocol B = {metrics.PAPER_BINS}, "
@@ -515,10 +475,6 @@ def compose_compare(runs, out: str, path_prefix: str):
 def compose_returns(runs, out: str, path: str):
     """Appendix G, figure 5: for each method (its first seed's run), the external returns of its 2000 prior
     skills as a histogram stacked by the angle of z (8 sectors, coloured as in the traces)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import hsv_to_rgb
 
     first = {}
@@ -530,7 +486,7 @@ def compose_returns(runs, out: str, path: str):
         return None
     pooled = np.concatenate([smp["external_return"] for _, smp in first.values()])
     edges = np.linspace(pooled.min(), pooled.max() + 1e-9, 41)
-    fig, axes = plt.subplots(1, len(first), figsize=(2.6 * len(first) + 1, 4.2), sharey=True, squeeze=False)
+    fig, axes = subplots(1, len(first), sharey=True, squeeze=False, figsize=(2.6 * len(first) + 1, 4.2))
     sectors = 8
     for ax, (method, (name, smp)) in zip(axes[0], first.items()):
         angle = (np.arctan2(smp["z"][:, 1], smp["z"][:, 0]) / (2 * np.pi)) % 1.0
@@ -544,51 +500,34 @@ def compose_returns(runs, out: str, path: str):
     axes[0, 0].set_ylabel("external return (the env's reward over the episode)")
     fig.suptitle(f"appendix G, figure 5: external returns of {len(pooled) // len(first)} skills z ~ N(0, I) per "
                  "method, stacked by the angle of z", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
 def compose_coverage(runs, out: str, path: str):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     groups = list(dict.fromkeys(r.group for r in runs))
     data = {g: [] for g in groups}
     random = []
     for r in runs:
-        try:
-            with open(os.path.join(out, r.name, "metrics.json")) as f:
-                m = json.load(f)
-        except (OSError, ValueError):
-            continue
-        data[r.group].append(m["coverage"])
-        random.append(m["coverage_random"])
+        m = load_metrics(os.path.join(out, r.name))
+        if m is not None:
+            data[r.group].append(m["coverage"])
+            random.append(m["coverage_random"])
     if not any(data.values()):
         return None
-    fig, ax = plt.subplots(figsize=(1.4 * len(groups) + 2, 4))
+    fig, ax = subplots(figsize=(1.4 * len(groups) + 2, 4))
     ax.boxplot([data[g] for g in groups] + [random], tick_labels=groups + ["random\nactions"])
     ax.set(ylabel="occupied cells of 32 x 32", title="linearizer state coverage (appendix H, figure 6)")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
     return path
 
 
 def compose_downstream(runs, out: str, path: str):
     """Appendix I.5: the return of each controller against env steps, one panel per task (mean over seeds,
     shaded min-max), and a table of the smoothed return and final distance (mean ± std over seeds)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     tasks = list(dict.fromkeys(r.row for r in runs))
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    fig, axes = subplots(1, len(tasks), squeeze=False, figsize=(5 * len(tasks), 4))
     rows, drawn = [], False
     for ax, task in zip(axes[0], tasks):
         for i, col in enumerate(dict.fromkeys(r.col for r in runs if r.row == task)):
@@ -601,13 +540,7 @@ def compose_downstream(runs, out: str, path: str):
                 y = np.array([[p["return"] for p in c[:n]] for c in curves])
                 ax.plot(x, y.mean(0), "-", color=f"C{i % 10}", label=f"{col} ({n_seeds(len(curves))})")
                 ax.fill_between(x, y.min(0), y.max(0), color=f"C{i % 10}", alpha=0.2)
-            done = []
-            for r in mine:
-                try:
-                    with open(os.path.join(out, r.name, "metrics.json")) as f:
-                        done.append(json.load(f))
-                except (OSError, ValueError):
-                    pass
+            done = [m for m in (load_metrics(os.path.join(out, r.name)) for r in mine) if m is not None]
             if done:
                 ret = np.array([d["smoothed_return"] for d in done])
                 dist = np.array([d["smoothed_final_distance"] for d in done])
@@ -618,31 +551,26 @@ def compose_downstream(runs, out: str, path: str):
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
     if not drawn:
-        plt.close(fig)
         return None
     fig.suptitle("appendix I.5: meta-controller returns (mean over seeds, shaded min-max)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
     with open(path.replace(".png", ".md"), "w") as f:
         f.write("| task | controller | smoothed return | final distance | seeds | epochs averaged |\n"
                 "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
     return path
 
 
+TRACES_TITLES = {"ibol": "IBOL on PointEnv (appendix J, figure 8)",
+                 "baselines": "baselines on PointEnv (appendix J, figure 9)",
+                 "xyo": "appendix I.2, figure 7: the baselines with the x-y prior (-XYO)"}
+
+
 def compose(grid: str, runs, out: str):
     prefix = os.path.join(out, grid)
-    if grid == "downstream":
-        return compose_downstream(runs, out, f"{prefix}_curves.png")
-    if grid == "ibol":
-        return compose_traces(runs, out, "IBOL on PointEnv (appendix J, figure 8)", f"{prefix}_traces.png")
-    if grid == "baselines":
-        return compose_traces(runs, out, "baselines on PointEnv (appendix J, figure 9)", f"{prefix}_traces.png")
-    if grid == "init":
-        return compose_curves(runs, out, f"{prefix}_curves.png")
-    if grid == "xyo":
-        return compose_traces(runs, out, "appendix I.2, figure 7: the baselines with the x-y prior (-XYO)",
-                              f"{prefix}_traces.png")
+    if grid in TRACES_TITLES:
+        return compose_traces(runs, out, TRACES_TITLES[grid], f"{prefix}_traces.png")
+    if grid in ("downstream", "init"):
+        return (compose_downstream if grid == "downstream" else compose_curves)(runs, out, f"{prefix}_curves.png")
     if grid == "compare":
         title = "the same 49 fixed skills for every method (main paper, figure 1 layout)"
         for extra in (compose_curves(runs, out, f"{prefix}_curves.png"),
@@ -695,36 +623,30 @@ def main(argv=None):
                    help="downstream: the folder holding the compare grids' outputs (compare_Ant, compare_HalfCheetah)")
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    p.add_argument("--ray", default=None, metavar="ADDRESS",
-                   help="send the runs to this Ray cluster ('auto', host:port)")
     p.add_argument("--extra", default="", help="more flags for every run, e.g. \"--eval-trajectories 200\"")
     p.add_argument("--compose-only", action="store_true", help="only redraw the figure from finished runs")
     p.add_argument("--dry-run", action="store_true", help="print the commands and exit")
     a = p.parse_args(argv)
     if (a.epochs is not None and a.epochs < 1) or a.workers < 1 or a.threads < 1:
         p.error("--epochs, --workers and --threads must be >= 1")
-    def refuse(msg):  # one line, exit 2
-        print(f"ablation.py: error: {msg}", file=sys.stderr)
-        sys.exit(2)
-
     if a.env != "PointEnv" and a.env not in SHIPPED_LINEARIZERS:
-        refuse(f"--env {a.env}: no shipped linearizer in checkpoints/; known: PointEnv, "
+        fail(f"--env {a.env}: no shipped linearizer in checkpoints/; known: PointEnv, "
                f"{', '.join(SHIPPED_LINEARIZERS)}")
     if a.env != "PointEnv" and not os.path.isfile(os.path.join(REPO, SHIPPED_LINEARIZERS[a.env])):
-        refuse(f"--env {a.env}: the shipped linearizer {SHIPPED_LINEARIZERS[a.env]} is missing")
+        fail(f"--env {a.env}: the shipped linearizer {SHIPPED_LINEARIZERS[a.env]} is missing")
     unknown = [m for m in a.methods or () if m not in METHODS]
     if unknown:
-        refuse(f"unknown method {', '.join(unknown)}; known: {', '.join(METHODS)}")
+        fail(f"unknown method {', '.join(unknown)}; known: {', '.join(METHODS)}")
     unknown = [t for t in a.tasks or () if t not in DOWNSTREAM_TASKS]
     if unknown:
-        refuse(f"unknown task {', '.join(unknown)}; known: {', '.join(DOWNSTREAM_TASKS)}")
+        fail(f"unknown task {', '.join(unknown)}; known: {', '.join(DOWNSTREAM_TASKS)}")
     if a.tasks and a.grid != "downstream":
-        refuse("--tasks is for the downstream grid")
+        fail("--tasks is for the downstream grid")
     env = "Ant" if a.grid == "xyo" and a.env == "PointEnv" else a.env  # the x-y prior needs a MuJoCo env
     if (env != "PointEnv" or a.methods) and a.grid not in ("compare", "xyo"):
-        refuse("--env and --methods are for the compare and xyo grids")
+        fail("--env and --methods are for the compare and xyo grids")
     if a.methods == ["IBOL"] and a.grid == "xyo":
-        refuse("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
+        fail("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     make, default_seeds = GRIDS[a.grid]
     runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo")
             else make(a.seeds or default_seeds, a.epochs, skills_from=os.path.abspath(a.skills_from))
@@ -744,21 +666,17 @@ def main(argv=None):
     os.makedirs(out, exist_ok=True)
     held, holder = lock(out)
     if held is None:
-        print(f"ablation.py: error: another ablation.py (pid {holder}) is running on {out}; wait for it to "
-              "finish or pick another --out", file=sys.stderr)
-        sys.exit(2)
+        fail(f"another ablation.py (pid {holder}) is running on {out}; wait for it to finish or pick another --out")
     if not a.compose_only:
-        todo = pending(runs, out, resume=not a.ray)
+        todo = pending(runs, out)
         resumed = sum(r.resume for r in todo)
         print(f"{a.grid}: {len(runs)} runs, {len(runs) - len(todo)} already finished, {len(todo)} to run"
               f"{f' ({resumed} from their checkpoints)' if resumed else ''} "
-              f"({'ray ' + a.ray if a.ray else f'{a.workers} local workers'}) -> {out}", flush=True)
+              f"({a.workers} local workers) -> {out}", flush=True)
         if threading.current_thread() is threading.main_thread():
             STOP.install()
         t0 = time.time()
-        if todo and a.ray:
-            run_ray(todo, os.path.abspath(out), a.ray, a.threads, a.extra.split())
-        elif todo:
+        if todo:
             run_local(todo, os.path.abspath(out), a.workers, a.threads, a.extra.split())
         print(f"{a.grid}: runs took {time.time() - t0:.0f} s", flush=True)
         if STOP.signum is not None:

@@ -15,14 +15,11 @@ by choosing skills z for a frozen skill policy on the frozen linearizer.
               per 200-step episode), 5 on the others (4 meta steps); the meta reward is the sum of the task
               rewards over the meta step ([code] ChildPolicyEnv, dcp_multi_step)
   controller  SAC ([code] iod_sac): tanh-Gaussian policy 2 x 512 (tanh) and twin Q 2 x 512 (ReLU), lr 3e-4,
-              gamma 0.99, tau 5e-3, the entropy coefficient fixed (--alpha); no replay buffer: each epoch
-              samples --trajectories (10) episodes, then --grad-steps updates on that whole batch. That is
-              --paper: the authors' alpha 0.01, 4 updates, 5001 epochs. The small default departs from it
-              (docs/downstream.md has the runs that show why): alpha 0.1, 16 updates an epoch on
-              minibatches of 256 from the last 1000 meta transitions (a small replay buffer; 10000 on
-              AntMultiGoals, whose 1000 held 25 epochs and did not learn), 500 epochs.
-              Without the buffer, the critic only ever sees this epoch's actions, the policy runs into a
-              corner of [-2, 2]^d for every goal, and the critic's values elsewhere are never corrected.
+              gamma 0.99, tau 5e-3, the entropy coefficient fixed (--alpha); --paper is the authors' setting:
+              each epoch samples --trajectories (10) episodes, then 4 updates on that whole batch, alpha
+              0.01, 5001 epochs. The small default learns from a small replay buffer instead (the last 1000
+              meta transitions, 10000 on AntMultiGoals; 16 updates of 256 an epoch, alpha 0.1, 500 epochs):
+              without one the critic only sees this epoch's actions (docs/downstream.md has the runs).
 
 --controller skills (the default) runs the meta-controller on the skill policy; the two references a reader
 needs to judge the skills: `goal` (the same meta-controller acting directly in the linearizer's goal space,
@@ -36,20 +33,17 @@ distance paid at step 200; AntMultiGoals: the mean of its 4 paid distances).
     python downstream.py --task AntGoal --controller random  # the random-z reference
     python downstream.py --task CheetahGoal --skills RUN/skill_policy.pt2 --linearizer RUN_LIN/linearizer.pt2
 
---device cuda (or mps) runs the meta-controller's networks and updates on a GPU (the envs, the skill policy,
-the replay buffer and the checkpoints stay on the CPU); --bf16 autocasts their matrix products to bfloat16.
-
-The run directory holds args.json, TensorBoard events, curve.jsonl (one line per logged epoch: env steps,
-return, final distance), checkpoint.pt (--resume) and metrics.json.
+--device cuda (or mps) puts the meta-controller's networks on a GPU; --bf16 autocasts them to bfloat16. The
+run directory holds args.json, TensorBoard events, curve.jsonl (env steps, return and final distance of
+every logged epoch), checkpoint.pt (--resume) and metrics.json.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
-import random
-import sys
 import time
 from dataclasses import dataclass
 from typing import Literal, Optional
@@ -60,9 +54,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 import pointenv
+import runs
 
 REPO = os.path.dirname(os.path.abspath(__file__))
 TASKS = {  # appendix I.5 and [code] (authors_code_notes section 3): env, goal rule, skill hold
@@ -138,10 +132,7 @@ class Args:
     """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
 
 
-def fail(msg: str, status: int = 2):
-    """A clear one-line error and exit status 2 (bad input), instead of a traceback."""
-    print(f"downstream.py: error: {msg}", file=sys.stderr)
-    sys.exit(status)
+fail = functools.partial(runs.fail, "downstream.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
@@ -154,13 +145,7 @@ def resolve_args(args: Args) -> Args:
     for k, small, paper in presets:
         if getattr(args, k) is None:  # the presets; a value given (even 0) is checked below
             setattr(args, k, paper if args.paper else small)
-    bad = pointenv.nonfinite_fields(args)
-    if bad:
-        fail(f"{', '.join(bad)} must be finite")
-    try:
-        args.device = pointenv.torch_device(args.device, args.bf16).type
-    except ValueError as e:
-        fail(str(e))
+    runs.check_args(args, "downstream.py")  # finite floats, a device this machine has
     for k in ("epochs", "trajectories", "grad_steps", "hidden", "threads", "workers", "smooth", "log_every",
               "checkpoint_every"):
         if getattr(args, k) < 1:
@@ -176,13 +161,6 @@ def resolve_args(args: Args) -> Args:
     if args.controller != "goal":
         args.skills = args.skills or os.path.join(REPO, skills)
     return args
-
-
-def atomic_save(obj, path: str):
-    """torch.save to a temporary file, then rename: a crash never leaves a half-written checkpoint."""
-    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -379,7 +357,7 @@ def main(args: Args):
     ckpt, args_path = None, args.resume
     if args.resume:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, args_path, "downstream", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, args_path, "downstream", args.epochs, device=args.device)
         except ValueError as e:
             fail(str(e))
         run_dir = os.path.dirname(os.path.abspath(args_path))
@@ -387,19 +365,13 @@ def main(args: Args):
     env, skills, dim = load_inputs(args)  # refused before any run directory exists
     task = GoalTask(args.task)
     if ckpt is None:
-        run_dir = args.run_dir or os.path.join(
-            "runs", f"{args.task}__{args.exp_name}__{args.controller}__{args.seed}__{int(time.time())}")
-        if os.path.exists(run_dir):
+        try:  # never an existing directory
+            run_dir = runs.new_run_dir(args, args.task, args.exp_name, args.controller, args.seed)
+        except ValueError as e:
             env.close()
-            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-        os.makedirs(run_dir)
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump(vars(args), f, indent=1)
+            fail(str(e))
 
-    random.seed(args.seed)  # seeding: random, numpy, torch, the env's generator and the goals' generator
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
+    runs.seed_everything(args.seed, args.threads)  # random, numpy, torch; the goals have their own generator
     rng = np.random.default_rng(args.seed + 1)
     obs_dim = env.observation_space.shape[0] + len(task.loc_dims)
     nets = {"pi": TanhGaussian(obs_dim, dim, args.hidden), "q1": QNet(obs_dim, dim, args.hidden),
@@ -420,40 +392,32 @@ def main(args: Args):
                 net.load_state_dict(ckpt["model"][k])
             opt_pi.load_state_dict(ckpt["optimizer"]["pi"])
             opt_q.load_state_dict(ckpt["optimizer"]["q"])
-            torch.set_rng_state(ckpt["rng"]["torch"])
-            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
-            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            runs.set_rng_state(ckpt["rng"], env.np_random, device)
             rng.bit_generator.state = ckpt["rng"]["goals"]
             start, history = int(ckpt["epoch"]), [tuple(h) for h in ckpt["history"]]
             buffer = ckpt["buffer"]
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
             env.close()
-            fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
-                 f"{str(e).splitlines()[0][:200]}")
+            fail(runs.misfit(args_path, e))
         if start >= args.epochs:
             env.close()
             fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
-    writer = SummaryWriter(run_dir)
-    control = pointenv.RunControl("downstream.py")
+    writer = runs.summary_writer(run_dir, args, start)
+    control = runs.RunControl("downstream.py")
     ckpt_path = os.path.join(run_dir, "checkpoint.pt")
     if ckpt is not None:
         control.saved(args_path, start)
 
-    def checkpoint(epoch):
-        control.check_weights(epoch, nets)
-        atomic_save(pointenv.to_cpu({  # loadable without the training device
+    def checkpoint(epoch):  # never with non-finite weights
+        control.save(ckpt_path, epoch, nets, {
             "algo": "downstream", "args": vars(args), "epoch": epoch, "history": history, "buffer": buffer,
             "model": {k: n.state_dict() for k, n in nets.items()},
             "optimizer": {"pi": opt_pi.state_dict(), "q": opt_q.state_dict()},
-            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
-                    "goals": rng.bit_generator.state,
-                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
-        control.saved(ckpt_path, epoch)
+            "rng": {**runs.rng_state(env.np_random, device), "goals": rng.bit_generator.state}})
 
     steps_per_epoch = args.trajectories * env.horizon * env.macro_step
-    bar = pointenv.progress("downstream.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    bar = runs.progress("downstream.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     t0 = time.time()
     try:
         for epoch in bar:
@@ -470,13 +434,13 @@ def main(args: Args):
                         idx = torch.randint(len(batch["obs"]), (args.minibatch,))
                         mb = {k: v[idx] for k, v in batch.items()}
                     mb = {k: v.to(device) for k, v in mb.items()}  # the buffer stays on the CPU
-                    with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                    with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                         loss_q = q_loss(args, nets, mb)
                     control.check(done, {"losses/q": loss_q.item()})  # a non-finite loss stops the run
                     opt_q.zero_grad()
                     loss_q.backward()
                     opt_q.step()
-                    with pointenv.autocast(device, args.bf16):
+                    with runs.autocast(device, args.bf16):
                         loss_pi, log_pi = pi_loss(args, nets, mb)  # on the updated critics
                     info = {"losses/q": loss_q.item(), "losses/policy": loss_pi.item(), "losses/log_pi": log_pi.item()}
                     control.check(done, info)

@@ -1,67 +1,39 @@
-"""IBOL: Information Bottleneck Option Learning (Kim, Park, Kim, ICML 2021), on PointEnv.
-
-Implements appendix B (eq. 1-2, the variational bound of main-paper eq. 4), C-D (the KL to a factorized
-prior r(z) = N(0, I), which penalizes total correlation), I.3-I.4 (models, training) and J (PointEnv, the
-beta x lambda ablation and the variant without u):
+"""IBOL: Information Bottleneck Option Learning (Kim, Park, Kim, ICML 2021), appendix B-D, I.3-I.4 and J.
 
   sampling policy   pi_s(g | s, u), u ~ N(0, I) per trajectory   (MLP, Beta per action dim)
   trajectory encoder p_phi(z | s_0:T)                             (bidirectional LSTM, mean-pooled, Gaussian)
   skill policy      pi_z(g | s, z)                                (MLP, Beta per action dim)
 
-  per trajectory tau = (s_0, g_0, ..., s_T) of pi_s with its u, and z ~ p_phi(z | s_0:T):
+  per trajectory tau of pi_s with its u, and z ~ p_phi(z | s_0:T):
   R(tau) = mean_t [ log pi_z(g_t | s_t, z) - alpha_s log pi_s(g_t | s_t) ]   (appendix B eq. 1, main eq. 4)
-           - beta KL(p_phi(z | s_0:T) || r(z))                                (appendix B eq. 2)
+           - beta KL(p_phi(z | s_0:T) || r(z)), r(z) = N(0, I)            (appendix B eq. 2, C-D)
            + lambda log p_phi(u | s_0:T)                                      (the auxiliary term, appendix J)
-  maximize E_tau[ R(tau) ]   (alpha_s = 1 in the paper and the code; SPEC 5)
 
-Which network optimizes which term (`ibol_losses`):
-  encoder p_phi and pi_z, by backprop through K reparameterized z ~ p_phi:  the mean over t of log pi_z,
-      - beta KL and + lambda log p_phi(u | s_0:T)  (log pi_s does not depend on them);
-  pi_s, by REINFORCE: R(tau) detached is the return of the whole trajectory, the gradient
-      E[ R(tau) sum_t grad log pi_s(g_t | s_t, u) ]; the marginal log pi_s(g_t | s_t) inside R is
-      estimated in `collect` with L fresh samples of u, log (1/L) sum_j pi_s(g_t | s_t, u_j).
-With --no-u, pi_s is an LSTM over the history, log pi_s exact, no u term (appendix J, figure 8 row 4; not in the code).
-Facts the appendix does not state follow the authors' code (jaekyeom/IBOL) and are marked [code].
+The encoder and pi_z maximize E[R(tau)] by backprop through K reparameterized z (`ibol_losses`); pi_s by
+REINFORCE on R(tau) detached, whose marginal log pi_s(g_t | s_t) is the L-sample estimate
+log (1/L) sum_j pi_s(g_t | s_t, u_j) (`log_pi_s_marginal`). With --no-u, pi_s is an LSTM over the history,
+log pi_s exact and no u term (appendix J, figure 8's last row). Facts the appendix does not state follow the
+authors' code (jaekyeom/IBOL) and are marked [code]; the departures from it, each behind a flag, and the
+runs behind every default are in docs/ibol.md.
 
-Small default (the paper's PointEnv settings but 800 epochs, under 3 minutes on two CPU cores):
-    python ibol.py --env PointEnv --beta 2.25e-3
-Paper settings (appendix J: 5e3 epochs, about 16 minutes):
-    python ibol.py --env PointEnv --beta 2.25e-3 --epochs 5000
-Ablation grid of appendix J: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u.
-
-Initialization follows the authors' code on PointEnv and with --paper ([code], SPEC 8c; --init torch gives
-PyTorch's defaults, which the small MuJoCo preset keeps, see PRESETS): pi_s,
-pi_z and the encoder's mean and log-std heads have Xavier-uniform weights, U(+-sqrt(6 / (fan_in +
-fan_out))), and zero biases; the first layer of pi_s and pi_z is initialized as one Linear on [s, c], each
-Beta head (alpha, beta) as its own Linear(hidden, A); the encoder mean's last layer is that Xavier init x10
-and the log-std head's bias is log 0.1; the LSTMs keep PyTorch's init. The L samples of u for the marginal
-are drawn afresh for every (s, g) pair, as the code does (--marginal-u shared: one set for the batch).
-
-Where the appendix is silent and this file departs from the authors' code (each behind a flag):
-the marginal log pi_s(g|s) is estimated once per epoch under the sampling policy instead of before each
-of the 4 gradient steps (--recompute-marginal restores that, at 1.7x the cost); the encoder reads s_0..s_T
-(--no-encode-final-state drops s_T as the code does); PointEnv states are normalized by statistics of
-random rollouts (appendix I.4; --obs-norm none turns it off).
-
-On MuJoCo, IBOL acts on a linearizer trained by linearizer_sac.py (appendix H): the action g in [-1, 1]^D
-is a goal held for l = 10 steps of it, states are normalized by an EMA (appendix I.4), and the paper's
-sizes (width 512, 64 trajectories, lr 1e-4, 1e4 epochs) come with --paper:
+    python ibol.py --env PointEnv --beta 2.25e-3                    # small default: 800 epochs
+    python ibol.py --env PointEnv --beta 2.25e-3 --paper            # appendix J: 5e3 epochs
     python ibol.py --env Ant --linearizer checkpoints/ant_linearizer.pt2 [--paper]
-The small MuJoCo default trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (see PRESETS);
---capture-video adds skills.gif, 8 skills rendered headless (MUJOCO_GL=egl).
-Downstream tasks (appendix I.5): downstream.py, on the skill_policy.pt2 written beside checkpoint.pt.
---device cuda (or mps) puts the networks, the losses and the marginal on a GPU, the envs staying on the CPU;
---bf16 autocasts their matrix products to bfloat16 (it pays only on hardware with bf16 units).
+
+Appendix J's grid: --beta {2.25e-1, 2.25e-3, 0} x --lam {1.5, 0.45, 0.15}, and --no-u (ablation.py ibol).
+On MuJoCo the action g in [-1, 1]^D is a goal held for l = 10 steps of a frozen linearizer (appendix H,
+linearizer_sac.py) and states are normalized by an EMA (appendix I.4); --paper gives the paper's sizes
+(width 512, 64 trajectories, lr 1e-4, 1e4 epochs), the small preset is in PRESETS. A run on a linearizer
+also writes skill_policy.pt2 for downstream.py (appendix I.5); --capture-video renders 8 skills.
+--device cuda (or mps) puts the networks and losses on a GPU, the envs staying on the CPU; --bf16 autocasts
+their matrix products to bfloat16.
 """
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
-import random
-import sys
-import time
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -70,10 +42,10 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 import metrics
 import pointenv
+import runs
 
 
 @dataclass
@@ -91,17 +63,15 @@ class Args:
     seed: int = 1
     """seed of random, numpy, torch and the env"""
     threads: int = 2
-    """torch CPU threads; 2 is 1.5x faster here for one run (benchmarks/ibol_epoch.py), use 1 per run when
-    running several runs side by side"""
+    """torch CPU threads (docs/running.md); use 1 per run when running several runs side by side"""
     device: Optional[Literal["cpu", "cuda", "mps"]] = None
     """where the networks, the losses and the L-sample marginal run (default cpu); the envs step on the CPU
     and the checkpoints are saved on it. On --resume: the run's own device unless given"""
     bf16: bool = False
     """bfloat16 autocast for the losses and the marginal (--device cpu or cuda); the Beta and Gaussian
-    parameters stay float32. It pays only on hardware with bf16 matrix units (benchmarks/sac_bf16.py)"""
+    parameters stay float32; it pays only on hardware with bf16 matrix units"""
     epochs: Optional[int] = None
-    """training epochs (default: the env preset, 800 on PointEnv, under 3 minutes on 2 cores, chosen from the
-    learning curves of `python ablation.py init`; appendix J trains 5e3: --epochs 5000)"""
+    """training epochs (default: the env preset, 800 on PointEnv; appendix J trains 5e3: --paper)"""
     num_trajectories: Optional[int] = None
     """trajectories sampled per epoch (appendix I.4: 64; default: the env preset)"""
     grad_steps: int = 4
@@ -123,15 +93,15 @@ class Args:
     num_z_samples: int = 16
     """K, samples z ~ p_phi(z|s_0:T) per trajectory ([code] 16)"""
     recompute_marginal: bool = False
-    """re-estimate log pi_s(g|s) before each gradient step as the authors' code does (4x the cost);
-    by default it is estimated once per epoch, under the policy that sampled the batch"""
+    """re-estimate log pi_s(g|s) before each gradient step as the authors' code does; by default it is
+    estimated once per epoch, under the policy that sampled the batch"""
     no_u: bool = False
     """drop u: LSTM sampling policy, exact log pi_s, no auxiliary term (appendix J, figure 8 row 4)"""
     baseline: bool = False
     """subtract the batch-mean return in REINFORCE (an extra: the authors' code uses no baseline)"""
     init: Optional[Literal["authors", "torch"]] = None
     """weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's
-    heads (SPEC 8c); torch = PyTorch's default Linear init (default: the env preset, authors on PointEnv
+    heads; torch = PyTorch's default Linear init (default: the env preset, authors on PointEnv
     and with --paper, torch for the small MuJoCo preset)"""
     marginal_u: Literal["pair", "shared"] = "pair"
     """u_j for the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code] iod.py:1092);
@@ -167,15 +137,10 @@ class Args:
     checkpoint, then exit"""
 
 
-# Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes.
-# On the linearized MuJoCo envs the small preset keeps the paper's beta, lambda and EMA normalization but
-# trains 1e3 epochs of 16 trajectories at width 64 and lr 1e-3 (the paper: 1e4 epochs of 64 at width 512
-# and lr 1e-4). The encoder sat at the prior (KL < 0.4) for all 300 epochs at lr 1e-4 and 500 at 3e-4: the
-# sampling policy starts out nearly ignoring u, and the linearized Ant's path reveals u less than PointEnv's.
-# The small MuJoCo preset keeps PyTorch's init: it was tuned with it, and on the small Ant linearizer (seed 1,
-# 1 thread, N = 1000) the authors' init reached a low-bias I of only 0.58-0.90 (chance 0.52-0.63) at epochs
-# 100-500 against 0.87-1.26 (chance 0.53-0.70) with PyTorch's. On PointEnv the authors' init learns in a
-# third of the epochs (docs/ibol.md, `python ablation.py init`); --paper uses it everywhere.
+# Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes. The small
+# MuJoCo preset keeps the paper's beta, lambda and EMA normalization at a budget two cores afford, with a
+# larger lr (at the paper's 1e-4 the encoder stayed at the prior) and PyTorch's init (the preset was tuned
+# with it); docs/ibol.md has the runs behind both.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
                      init="torch")
 PRESETS = {
@@ -195,32 +160,20 @@ BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 
 # ----------------------------------------------------------------------------------------------------
 # helpers
-def fail(msg: str, status: int = 2):
-    """A clear one-line error and exit status 2 (bad input), instead of a traceback."""
-    print(f"ibol.py: error: {msg}", file=sys.stderr)
-    sys.exit(status)
+fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    if pointenv.nonfinite_fields(args):
-        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
-    try:
-        args.device = pointenv.torch_device(args.device, args.bf16).type
-    except ValueError as e:
-        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
-    for k in ("beta", "lam", "alpha_s"):
-        if not getattr(args, k) >= 0:
-            fail(f"--{k.replace('_', '-')} must be >= 0, got {getattr(args, k)}")
-    for k in ("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z", "num_u_samples",
-              "num_z_samples", "threads", "eval_every", "checkpoint_every", "workers", "eval_trajectories"):
-        if getattr(args, k) < 1:
-            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    runs.check_args(args, "ibol.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
+                                             "num_u_samples", "num_z_samples", "threads", "eval_every",
+                                             "checkpoint_every", "workers", "eval_trajectories"),
+                    non_negative=("beta", "lam", "alpha_s"))  # and finite floats, a device this machine has
     if args.capture_video and args.env == "PointEnv":
         fail("--capture-video renders MuJoCo; PointEnv has no renderer (its traces are in traces.png)")
     if args.obs_norm == "random" and args.env != "PointEnv":
@@ -228,13 +181,6 @@ def resolve_args(args: Args) -> Args:
     if not (args.lr > 0 and args.encoder_init_std > 0):
         fail("--lr and --encoder-init-std must be > 0")
     return args
-
-
-def atomic_save(obj, path: str):
-    """torch.save to a temporary file, then rename: a crash never leaves a half-written checkpoint."""
-    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")  # same extension
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -501,7 +447,7 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
 
     # sampling policy: REINFORCE ([code] no discount, no baseline) with the detached per-trajectory return
     # R(tau) = mean_t[log pi_z - alpha_s log pi_s_hat] - beta KL + lambda log p_phi(u | s_0:T): the integrand
-    # of main-paper eq. (4) (appendix B eq. 1-2) plus appendix J's term; SPEC 5. (log_p_u is 0 with --no-u.)
+    # of main-paper eq. (4) (appendix B eq. 1-2) plus appendix J's term. (log_p_u is 0 with --no-u.)
     ret = (time_mean(log_pi_z - args.alpha_s * log_pi_s_hat) - args.beta * kl + args.lam * log_p_u).detach()  # (N,)
     adv = ret - ret.mean() if args.baseline else ret
     loss_s = -(time_sum(log_pi_s) * adv).mean()  # -mean_n [sum_t log pi_s(g_t | s_t, u)] R(tau_n)
@@ -566,47 +512,28 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
     if u is not None:
         batch["u"] = u
     if u is not None and not args.recompute_marginal:
-        with pointenv.autocast(device, args.bf16):
+        with runs.autocast(device, args.bf16):
             batch["log_pi_s_marginal"] = log_pi_s_marginal(nets["pi_s"], batch["obs"], batch["suff_x"],
                                                            args.num_u_samples, args.marginal_u == "pair")
     return batch
 
 
-@torch.no_grad()
-def rollout_skills(nets: dict, env, z: torch.Tensor, low, high, sample: bool, rng: np.random.Generator,
-                   chunk: int) -> tuple[np.ndarray, np.ndarray]:
-    """Roll out pi_z(g | s, z) for each row of z (M, d) -> the location path (M, 1 + T * l, loc) of every
-    inner step (l = 1 on PointEnv) and the external return (M,) (appendix G: the env's reward summed over
-    every inner step), `chunk` skills at a time."""
-    paths, returns = [], []
-    for i in range(0, len(z), chunk):
-        zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
-        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
-        for _ in range(env.horizon):
-            if sample:
-                a, b = split_ab(nets["pi_z"](nets["obs_norm"](s), zc))
-                x = torch.distributions.Beta(a, b, validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
-            else:
-                x = nets["pi_z"].mode(nets["obs_norm"](s), zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
-            path.append(env.trace)  # (chunk, l, loc)
-            ret += env.reward
-        paths.append(np.concatenate(path, 1))
-        returns.append(ret)
-    return np.concatenate(paths), np.concatenate(returns)
-
-
 def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ r(z), the low-bias figure on 20000, and the traces figure
-    (metrics.evaluate_skills, the protocol every script shares); `progress` (env_steps, train_seconds) goes
-    into the learning curve curve.jsonl, and env_steps also into metrics.json."""
-    def rollout(z, rng, chunk):
-        return rollout_skills(nets, env, torch.from_numpy(z).to(low.device), low, high, args.eval_sample, rng, chunk)
+    (metrics.evaluate_skills, the protocol every script shares), with pi_z's mode (or a sample with
+    --eval-sample); `progress` (env_steps, train_seconds) goes into the learning curve curve.jsonl."""
+    @torch.no_grad()
+    def act(s, z):  # numpy states and skills -> env actions
+        s, z = nets["obs_norm"](torch.from_numpy(s).to(low.device)), torch.from_numpy(z).to(low.device)
+        if not args.eval_sample:
+            return to_action(nets["pi_z"].mode(s, z), low, high)
+        x = torch.distributions.Beta(*split_ab(nets["pi_z"](s, z)), validate_args=False).sample()
+        return to_action(x.clamp(BETA_EPS, 1 - BETA_EPS), low, high)
 
     with torch.random.fork_rng():  # evaluation never perturbs the training random stream
         torch.manual_seed(args.seed + 10_000)
-        return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
+        return metrics.evaluate_skills(lambda z, rng, chunk: pointenv.rollout(env, act, z, rng, chunk),
+                                       lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
                                        policy="sample" if args.eval_sample else "mode", env=args.env, **progress)
@@ -633,10 +560,10 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
         zs[:, 0], zs[:, 1] = 1.5 * torch.cos(angles), 1.5 * torch.sin(angles)
 
     def goal_fn(z):
-        @torch.no_grad()
-        def goal(obs):
-            a, b = split_ab(nets["pi_z"](nets["obs_norm"](torch.as_tensor(obs).to(low.device)), z.to(low.device)))
-            return to_action((a - 1) / (a + b - 2), low, high)  # the mode, as in the evaluation
+        def goal(obs):  # pi_z's mode, as in the evaluation
+            with torch.no_grad():
+                return to_action(nets["pi_z"].mode(nets["obs_norm"](torch.as_tensor(obs).to(low.device)),
+                                                   z.to(low.device)), low, high)
         return goal
 
     path = os.path.join(run_dir, "skills.gif")
@@ -652,8 +579,8 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if args.resume:  # the saved args, with --epochs as the only change
         try:  # checkpoints from before --init and --marginal-u continue as they were trained
-            ckpt, args = pointenv.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
-                                              defaults={"init": "torch", "marginal_u": "shared"})
+            ckpt, args = runs.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
+                                          defaults={"init": "torch", "marginal_u": "shared"})
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
         run_dir = os.path.dirname(os.path.abspath(args_path))
@@ -663,25 +590,17 @@ def main(args: Args):
     except ValueError as e:  # unknown env, missing or foreign linearizer, bad macro step
         fail(str(e))
     if ckpt is None:
-        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        if os.path.exists(run_dir):
+        try:  # never an existing directory
+            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
+        except ValueError as e:
             env.close()
-            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-        os.makedirs(run_dir)
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump(vars(args), f, indent=1)
+            fail(str(e))
 
-    # seeding (convention 5): random, numpy, torch, and the env's generator
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
+    runs.seed_everything(args.seed, args.threads)  # random, numpy, torch; then the action space's
     env.action_space.seed(args.seed)
-    low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
-    log_scale = -float(torch.log(high - low).sum())
-
     device = torch.device(args.device)  # --device: networks, batch and losses; the env stays on the CPU
-    low, high = low.to(device), high.to(device)
+    low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
+    log_scale = -float(torch.log(high - low).sum())
     nets = {k: net.to(device) for k, net in make_nets(args, env).items()}
     # One Adam over all three networks equals the authors' three Adams (its state is per parameter), and
     # one backward of loss_ez + loss_s gives each network only its own gradient (the return is detached).
@@ -693,14 +612,10 @@ def main(args: Args):
             for k, net in nets.items():
                 net.load_state_dict(ckpt["model"][k])
             optimizer.load_state_dict(ckpt["optimizer"])
-            torch.set_rng_state(ckpt["rng"]["torch"])
-            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
-            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            runs.set_rng_state(ckpt["rng"], env.np_random, device)
             start = int(ckpt["epoch"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(f"checkpoint {args_path} does not fit these networks: {type(e).__name__}: "
-                 f"{str(e).splitlines()[0][:200]}")
+            fail(runs.misfit(args_path, e))
         if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
             env.close()
             if not args.linearizer:
@@ -710,45 +625,28 @@ def main(args: Args):
         if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
             fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
-    writer = SummaryWriter(run_dir)
-    if start == 0:
-        writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" +
-                        "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-
-    control = pointenv.RunControl("ibol.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    writer = runs.summary_writer(run_dir, args, start)
+    control = runs.RunControl("ibol.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
     ckpt_path = os.path.join(run_dir, "checkpoint.pt")
     if ckpt is not None:
         control.saved(args_path, start)
 
-    def checkpoint(epoch):
-        control.check_weights(epoch, nets)  # so the checkpoint on disk always holds finite weights
-        atomic_save(pointenv.to_cpu({  # loadable without the training device
-            "algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+    def checkpoint(epoch):  # never with non-finite weights
+        control.save(ckpt_path, epoch, nets, {
+            "algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
             "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
-            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
-                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
-        control.saved(ckpt_path, epoch)
+            "rng": runs.rng_state(env.np_random, device)})
 
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
-    bar = pointenv.progress("ibol.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    # training wall-clock, evaluations excluded (the learning curves' x axis), carried across --resume
-    seconds_before = float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0
-    t0, result, eval_seconds = time.time(), None, 0.0
-
-    def train_seconds():
-        return seconds_before + time.time() - t0 - eval_seconds
+    bar = runs.progress("ibol.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
+    result = None
 
     def run_evaluation(done):
-        nonlocal eval_seconds
-        t_eval = time.time()
-        result = evaluate(args, env, nets, low, high, run_dir, done, env_steps=done * steps_per_epoch,
-                          train_seconds=round(train_seconds(), 2))
-        eval_seconds += time.time() - t_eval
-        writer.add_scalar("metrics/I_Z_S", result["paper"]["mi"], done)
-        writer.add_scalar("metrics/I_Z_S_chance", result["paper"]["chance"]["mi"], done)
-        writer.add_scalar("metrics/SEPIN@1", result["paper"]["sepin@1"], done)
-        writer.add_scalar("metrics/WSEPIN", result["paper"]["wsepin"], done)
-        writer.add_scalar("metrics/I_Z_S_low_bias", result["low_bias"]["mi"], done)
+        with clock.excluding():
+            result = evaluate(args, env, nets, low, high, run_dir, done, env_steps=done * steps_per_epoch,
+                              train_seconds=round(clock.train_seconds(), 2))
+        metrics.log_result(writer, result, done)
         return result
 
     try:
@@ -756,13 +654,13 @@ def main(args: Args):
             batch = collect(args, env, nets, low, high)
             done = epoch + 1
             for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
-                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                     loss, info = ibol_losses(args, nets, batch, log_scale)
                 control.check(done, info)  # a non-finite term stops the run before its backward pass
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
-            sps = (done - start) * steps_per_epoch / (time.time() - t0)
+            sps = (done - start) * steps_per_epoch / clock.elapsed()
             if done % 10 == 0 or done == args.epochs:
                 for k, v in info.items():
                     writer.add_scalar(k, v, done)
@@ -793,11 +691,7 @@ def main(args: Args):
         print(f"wrote {path}")
     if args.capture_video:
         print(f"wrote {capture_video(args, nets, low, high, run_dir)}")
-    p, lb = result["paper"], result["low_bias"]
-    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
-          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
-          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  "
-          f"{time.time() - t0:.0f}s (evaluation {eval_seconds:.1f}s)")
+    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s (evaluation {clock.excluded:.1f}s)")
     return run_dir
 
 

@@ -26,29 +26,26 @@ buffer makes it large: up to 1e6 transitions, about 280 MB on Ant).
 
 Small default for two cores (2 x 256, 800 epochs, 64 SAC steps of 256 per epoch from a replay buffer,
 targets moved every step, goals over the location dims only): python linearizer_sac.py --env Ant
-(Measured on Ant: 23 minutes beside one single-threaded run, coverage 698/1024 against 163 for random
-actions; HalfCheetah: 13.5 minutes, 32/32 bins of x against 6.)
 Paper settings (goals over all D dims, 2 x 1024, 4 SAC steps, 1e5 epochs; days on a CPU):
     python linearizer_sac.py --env Ant --paper
 Why the small default departs: the paper's 4 SAC steps per 2000 env steps need its 1e5 epochs, and with
-a 29-d goal x-y is 2 of the 29 terms of the reward: in 30 minutes that agent did not learn to travel
-(coverage 0.77 of random actions). --goal-dims all restores the paper's goal space.
+a 29-d goal x-y is 2 of the 29 terms of the reward, too weak a signal for a short run to learn to travel
+(docs/linearizer.md has the runs, and the coverage the small default reaches). --goal-dims all restores
+the paper's goal space.
 Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
 Optional video: --capture-video writes goals.gif, the figure's 8 goals rendered headless (MUJOCO_GL=egl).
 --device cuda (or mps) runs the networks and the SAC updates on a GPU (rollouts, buffer and checkpoints stay
-on the CPU); --bf16 autocasts their matrix products to bfloat16 (benchmarks/sac_bf16.py: slower on CPUs
-without bf16 units).
+on the CPU); --bf16 autocasts their matrix products to bfloat16.
 Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 import os
-import random
-import sys
 import time
 from dataclasses import dataclass
 from typing import Literal, Optional
@@ -57,10 +54,10 @@ import numpy as np
 import torch
 import torch.nn as nn
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 import metrics
 import pointenv
+import runs
 
 
 @dataclass
@@ -115,8 +112,7 @@ class Args:
     goal_dims: Optional[Literal["all", "positions", "loc"]] = None
     """which state dims the goal g spans: all = every dim (appendix H; with --paper), positions = the qpos
     dims without velocities (appendix I.7, HIRO's goal space; the default with --reward euclidean), loc =
-    the location dims only (the small default: x-y is 2 of Ant's 29 dims, and a 29-d goal does not
-    learn to move in 30 minutes on two cores; see the module docstring)"""
+    the location dims only (the small default: x-y is 2 of Ant's 29 dims; see the module docstring)"""
     reward: Literal["inner", "euclidean"] = "inner"
     """inner: <g, s_{(i+1)l} - s_{il}> (appendix H); euclidean: HIRO-style distance (figure 6)"""
     macro_step: int = 10
@@ -171,21 +167,14 @@ SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffe
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
-def fail(msg: str, status: int = 2):
-    print(f"linearizer_sac.py: error: {msg}", file=sys.stderr)
-    sys.exit(status)
+fail = functools.partial(runs.fail, "linearizer_sac.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
     """Validate, and fill the env and size presets into every field left at None."""
     if args.env not in ENV_PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(ENV_PRESETS)}")
-    if pointenv.nonfinite_fields(args):
-        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
-    try:
-        args.device = pointenv.torch_device(args.device, args.bf16).type
-    except ValueError as e:
-        fail(str(e))
+    runs.check_args(args, "linearizer_sac.py")  # finite floats, a device this machine has
     preset = ENV_PRESETS[args.env]
     sizes = (dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048, target_update="epoch")
              if args.paper else SMALL)
@@ -214,12 +203,6 @@ def goal_dims(args: Args, dim: int) -> list[int]:
     """The state dims the goal spans (--goal-dims), in order."""
     return {"all": list(range(dim)), "positions": list(range(POS_DIMS[args.env])),
             "loc": list(pointenv.MUJOCO[args.env]["loc_dims"])}[args.goal_dims]
-
-
-def atomic_save(obj, path: str, save=torch.save):
-    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")  # same extension
-    save(obj, tmp)
-    os.replace(tmp, path)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -441,7 +424,7 @@ def export_linearizer(actor: Actor, args: Args, path: str):
     batch = torch.export.Dim("batch", min=1)
     program = torch.export.export(actor.eval(), (torch.zeros(2, dim), torch.zeros(2, len(gd))),
                                   dynamic_shapes=({0: batch}, {0: batch}))
-    atomic_save(program, path, save=lambda p, f: torch.export.save(p, f, extra_files={"meta.json": json.dumps(meta)}))
+    runs.atomic_save(program, path, save=lambda p, f: torch.export.save(p, f, extra_files={"meta.json": json.dumps(meta)}))
     actor.train()
 
 
@@ -479,24 +462,19 @@ def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
     if ckpt is not None:
         run_dir = os.path.dirname(os.path.abspath(ckpt_in))
     else:
-        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        if os.path.exists(run_dir):
-            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-        os.makedirs(run_dir)
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump(vars(args), f, indent=1)
+        try:  # never an existing directory
+            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
+        except ValueError as e:
+            fail(str(e))
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
+    runs.seed_everything(args.seed, args.threads)
     rng = np.random.default_rng(args.seed)
     horizon, loc = pointenv.MUJOCO[args.env]["horizon"], pointenv.MUJOCO[args.env]["loc_dims"]
     probe = pointenv.make_mujoco(args.env)
@@ -533,7 +511,7 @@ def main(args: Args):
     r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
     models = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
     optimizers = {"q": q_opt, "pi": pi_opt, "alpha": a_opt}
-    control = pointenv.RunControl("linearizer_sac.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    control = runs.RunControl("linearizer_sac.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
     ckpt_path, start = os.path.join(run_dir, "checkpoint.pt"), 0
     if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
         try:
@@ -548,14 +526,10 @@ def main(args: Args):
                 for k, v in buffer.items():
                     v[:buf_n] = ckpt["buffer"][k]
             r_mean, r_var = ckpt["reward_stats"]
-            torch.set_rng_state(ckpt["rng"]["torch"])
-            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
-            rng.bit_generator.state = ckpt["rng"]["numpy"]
+            runs.set_rng_state(ckpt["rng"], rng, device)
             start = int(ckpt["epoch"])
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
-                 f"{str(e).splitlines()[0][:200]}")
+            fail(runs.misfit(ckpt_in, e))
         if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)
@@ -565,27 +539,23 @@ def main(args: Args):
         return actor if device.type == "cpu" else copy.deepcopy(actor).cpu()
 
     def checkpoint(epoch):
-        control.check_weights(epoch, {**models, "log_alpha": log_alpha.detach()})  # never write non-finite weights
+        weights = {**models, "log_alpha": log_alpha.detach()}
+        control.check_weights(epoch, weights)  # never export non-finite weights
         export_linearizer(cpu_actor(), args, lin_path)
-        atomic_save(pointenv.to_cpu({  # loadable without the training device
+        control.save(ckpt_path, epoch, weights, {
             "algo": "linearizer_sac", "args": vars(args), "epoch": epoch,
             "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
             "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
             "buffer": None if buffer is None else {k: v[:buf_n].clone() for k, v in buffer.items()},
             "buffer_n": buf_n, "buffer_i": buf_i,
             "reward_stats": (r_mean, r_var), "stats": {"mean": mean, "std": std},
-            "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state,
-                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
-        control.saved(ckpt_path, epoch)
+            "rng": runs.rng_state(rng, device)})
 
-    writer = SummaryWriter(run_dir)
-    if start == 0:
-        writer.add_text("hyperparameters",
-                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer = runs.summary_writer(run_dir, args, start)
     lin_path = os.path.join(run_dir, "linearizer.pt2")
     steps = args.trajectories * horizon
     t0, result = time.time(), None
-    bar = pointenv.progress("linearizer_sac.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    bar = runs.progress("linearizer_sac.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
     try:
         for epoch in bar:
             a_ = args.goal_prior_beta
@@ -627,13 +597,13 @@ def main(args: Args):
                 batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
                 batch = [b.to(device) for b in batch]  # the same tensors on the CPU
                 alpha = log_alpha.exp().detach()
-                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                     q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
                 control.check(epoch + 1, {"losses/q": q_loss.item()})  # before any backward pass
                 q_opt.zero_grad()
                 q_loss.backward()
                 q_opt.step()
-                with pointenv.autocast(device, args.bf16):
+                with runs.autocast(device, args.bf16):
                     pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
                 control.check(epoch + 1, {"losses/policy": pi_loss.item()})
                 pi_opt.zero_grad()

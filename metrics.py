@@ -30,6 +30,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 
 import numpy as np
@@ -243,6 +244,22 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
     return result
 
 
+def log_result(writer, result: dict, epoch: int):
+    """The headline figures of an `evaluate_skills` result as TensorBoard scalars under metrics/."""
+    p = result["paper"]
+    for k, v in (("I_Z_S", p["mi"]), ("I_Z_S_chance", p["chance"]["mi"]), ("SEPIN@1", p["sepin@1"]),
+                 ("WSEPIN", p["wsepin"]), ("I_Z_S_low_bias", result["low_bias"]["mi"])):
+        writer.add_scalar(f"metrics/{k}", v, epoch)
+
+
+def summary(result: dict) -> str:
+    """The one line a script prints at its end: every figure with its chance level, bin count and N."""
+    p, lb = result["paper"], result["low_bias"]
+    return (f"epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, B={PAPER_BINS}, "
+            f"N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  low-bias I {lb['mi']:.3f} "
+            f"(chance {lb['chance']['mi']:.3f}, B={LOW_BIAS_BINS}, N={lb['n']})")
+
+
 EXTERNAL_REWARD = ("the env's own reward summed over every inner step of the episode: gymnasium's v5 reward "
                    "with pointenv.MUJOCO's settings (PointEnv: always 0)")
 
@@ -250,6 +267,17 @@ EXTERNAL_REWARD = ("the env's own reward summed over every inner step of the epi
 def _paths_and_returns(rolled):
     """A rollout gives the paths, or (paths, external returns)."""
     return rolled if isinstance(rolled, tuple) else (rolled, None)
+
+
+def draw_traces(ax, traces, z_fixed, lw: float = 1.2, ms: float = 3) -> bool:
+    """The location paths (M, steps, loc) of the fixed skills on ax, coloured by z, each ending in a dot:
+    x-y paths, or x against the step for 1-d locations (HalfCheetah, Hopper). Returns whether they are 2-d."""
+    two_d = traces.shape[-1] == 2
+    for tr, c in zip(traces, skill_colors(z_fixed)):
+        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
+        ax.plot(xs, ys, color=c, lw=lw)
+        ax.plot(xs[-1], ys[-1], "o", color=c, ms=ms)
+    return two_d
 
 
 def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, title):
@@ -260,11 +288,7 @@ def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, titl
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 5.4), layout="constrained")  # room for both titles
-    two_d = traces.shape[-1] == 2  # 1-d locations (HalfCheetah, Hopper): x against the step
-    for tr, c in zip(traces, skill_colors(z_fixed)):
-        xs, ys = (tr[:, 0], tr[:, 1]) if two_d else (np.arange(len(tr)), tr[:, 0])
-        axes[0].plot(xs, ys, color=c, lw=1.2)
-        axes[0].plot(xs[-1], ys[-1], "o", color=c, ms=3)
+    two_d = draw_traces(axes[0], traces, z_fixed)
     axes[0].set_title(f"{'x-y' if two_d else 'x'} traces of 49 fixed skills z (colour: angle and radius of z)",
                       fontsize=9)
     if two_d:
@@ -299,7 +323,32 @@ def _load_samples(run_dir: str) -> dict:
         raise SystemExit(f"metrics.py: error: cannot read {path}: {e}") from None
 
 
+def method_and_seed(name: str) -> tuple[str, int | None]:
+    """A run directory's name split into its method and seed, as ablation.py names runs: 'ant_ibol_s2' ->
+    ('ant_ibol', 2). A name without the _sN suffix is a method of its own, with no seed."""
+    m = re.fullmatch(r"(.+)_s(\d+)", name)
+    return (m.group(1), int(m.group(2))) if m else (name, None)
+
+
+SEED_STYLES = ("-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)))  # seed 1, 2, 3, 4 of every method
+SEED_MARKERS = "os^D"
+
+
+def run_styles(names) -> list[tuple[str, object, str]]:
+    """(colour, line style, marker) of each run in a figure that mixes methods and seeds: the colour is the
+    method's, as in the paper's figures, the line style and marker the seed's (the k-th seed of the figure)."""
+    methods = list(dict.fromkeys(method_and_seed(n)[0] for n in names))
+    seeds = sorted({s for s in (method_and_seed(n)[1] for n in names) if s is not None})
+    styles = []
+    for n in names:
+        method, seed = method_and_seed(n)
+        k = seeds.index(seed) if seed is not None else 0
+        styles.append((f"C{methods.index(method) % 10}", SEED_STYLES[k % len(SEED_STYLES)], SEED_MARKERS[k % 4]))
+    return styles
+
+
 def _plot_bin_sweep(names, samples, ranges, path):
+    """The figure of appendix F; returns (label, colour, line style, marker) of each line of its first panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -307,21 +356,22 @@ def _plot_bin_sweep(names, samples, ranges, path):
 
     keys = [("mi", "I(Z; S_T)"), ("wsepin", "WSEPIN"), ("sepin@1", "SEPIN@1")]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for i, (name, smp) in enumerate(zip(names, samples)):
-        color = plt.cm.tab20(i % 20)  # 20 distinct colours: a 3-seed, 4-method comparison has 12 runs
+    for name, smp, (color, style, marker) in zip(names, samples, run_styles(names)):
         rows = [skill_metrics(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
         chance = [permutation_baseline(smp["z"], smp["s"], ranges[0], ranges[1], b) for b in SWEEP_BINS]
         for ax, (k, _) in zip(axes, keys):
-            ax.plot(SWEEP_BINS, [r[k] for r in rows], "o-", color=color, label=name)
-            ax.plot(SWEEP_BINS, [c[k] for c in chance], ":", color=color)
+            ax.plot(SWEEP_BINS, [r[k] for r in rows], linestyle=style, marker=marker, ms=4, color=color, label=name)
+            ax.plot(SWEEP_BINS, [c[k] for c in chance], ":", lw=0.8, color=color)
     for ax, (_, title) in zip(axes, keys):
         ax.set(title=title, xlabel="bins per variable", ylabel="nats")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle("metrics against the bin count (appendix F); dotted: permutation chance level", fontsize=9)
+    fig.suptitle("metrics against the bin count (appendix F); colour: method, line and marker: seed; dotted: "
+                 "permutation chance level", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return [(ln.get_label(), ln.get_color(), ln.get_linestyle(), ln.get_marker()) for ln in axes[0].lines]
 
 
 def main(argv=None):

@@ -9,31 +9,25 @@ ignores it. The env is "already linearized", so IBOL and the baselines act on it
 env uses, so a training script can roll out 64 trajectories without 64 Python env objects; a test checks
 that both give identical trajectories for the same actions.
 
-The MuJoCo part (appendix I.2, SPEC section 3): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah,
-Hopper and Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
+The MuJoCo part (appendix I.2): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah, Hopper and
+Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
 checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
 its metadata) without importing linearizer_sac.py; `export_skill_policy` and `load_skill_policy` do the
 same for the skill policies (pi_z's mode) that the skill-discovery scripts hand to downstream.py.
+`LinearizedBatch` steps n linearized envs in worker processes (appendix H); a worker that dies raises
+`WorkerDied` with one line. `rollout` runs a skill policy in either batch (the evaluation's rollouts);
+`record_video` renders skills headless (optional).
 
-Run control (shared so that every training script stops alike): `RunControl` turns Ctrl-C and SIGTERM
-into a stop at the next epoch boundary with a checkpoint, stops a run at its first non-finite loss and
-never lets non-finite weights into a checkpoint; `read_checkpoint` and `nonfinite_fields` serve --resume
-and the flag checks; a `LinearizedBatch` worker that dies raises `WorkerDied` with one line. `torch_device`,
-`autocast` and `to_cpu` are --device and --bf16: networks and updates on the device, rollouts and
-checkpoints on the CPU.
-
-The module is kept small because it is copied along with any single script.
+The module is kept small because it is copied along with any single script (with metrics.py and runs.py).
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import signal
 import sys
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -176,207 +170,27 @@ def make_batch_env(name: str, seed: int, linearizer: str | None = None, workers:
     raise ValueError(f"unknown env {name!r}; known: {', '.join(ENV_NAMES)}")
 
 
-# ----------------------------------------------------------------------------------------------------
-# run control: how every training script stops, resumes and refuses bad input (the same in each script)
-def nonfinite_fields(args) -> list[str]:
-    """The float fields of a script's Args that are NaN or infinite, as flags (--lr, ...)."""
-    return [f"--{k.replace('_', '-')}" for k, v in vars(args).items() if isinstance(v, float) and not math.isfinite(v)]
-
-
-def read_checkpoint(path: str, algo: str) -> dict:
-    """A training script's checkpoint.pt; ValueError (one line) for a missing, corrupt or foreign file."""
-    import torch
-
-    if not os.path.isfile(path):
-        raise ValueError(f"no checkpoint at {path}")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for a truncated or foreign file
-        raise ValueError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e).splitlines()[0][:200]}") from None
-    if not isinstance(ckpt, dict) or "model" not in ckpt or "args" not in ckpt:
-        raise ValueError(f"{path} is not a checkpoint of this repo's scripts")
-    if ckpt.get("algo") != algo:
-        raise ValueError(f"{path} is a checkpoint of {ckpt.get('algo')!r}, not of {algo!r}")
-    return ckpt
-
-
-def resume_args(args_cls, path: str, algo: str, epochs: int | None, defaults: dict | None = None,
-                device: str | None = None):
-    """--resume: (the checkpoint, its saved args with --epochs as the only change, and --device when
-    given: a run moves to another device, or back to the CPU); ValueError (one line). `defaults` fill
-    fields that older checkpoints lack."""
-    ckpt = read_checkpoint(path, algo)
-    try:
-        args = args_cls(**{**(defaults or {}), **ckpt["args"]})
-    except TypeError as e:
-        raise ValueError(f"{path} holds args this script does not know: {e}") from None
-    args.resume, args.epochs = None, epochs or args.epochs
-    if device is not None:
-        args.device = device
-    return ckpt, args
-
-
-DEVICES = ("cpu", "cuda", "mps")
-
-
-def torch_device(name: str | None, bf16: bool = False):
-    """--device and --bf16 -> the torch.device of the networks and their updates; ValueError (one line) for
-    a device this machine or this torch build lacks. None is the CPU."""
-    import torch
-
-    name = name or "cpu"
-    if name not in DEVICES:
-        raise ValueError(f"unknown device {name!r}; known: {', '.join(DEVICES)}")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device cuda: no CUDA device here (torch {torch.__version__}"
-                         f"{', a CPU-only build' if torch.version.cuda is None else ''})")
-    if name == "mps" and not torch.backends.mps.is_available():
-        raise ValueError("--device mps: no Apple MPS device here")
-    if bf16 and name == "mps":
-        raise ValueError("--bf16 runs on --device cpu or cuda (bfloat16 autocast), not on --device mps")
-    return torch.device(name)
-
-
-def autocast(device, bf16: bool):
-    """The context of the network updates: bfloat16 autocast on the device with --bf16 (the matrix products
-    in bf16, the weights, optimizer state and loss reductions in float32), a no-op without it."""
-    import torch
-
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16)
-
-
-def to_cpu(obj):
-    """obj (state dicts, optimizer states, nested dicts, lists and tuples) with every tensor on the CPU: what
-    a checkpoint holds, so that it loads on a machine without the training device. CPU tensors are returned
-    as they are."""
-    import torch
-
-    if isinstance(obj, torch.Tensor):
-        return obj.cpu()
-    if isinstance(obj, dict):
-        out = type(obj)((k, to_cpu(v)) for k, v in obj.items())
-        if hasattr(obj, "_metadata"):  # a module's state dict keeps its version information
-            out._metadata = obj._metadata
-        return out
-    if isinstance(obj, (list, tuple)):
-        return type(obj)(to_cpu(v) for v in obj)
-    return obj
-
-
-class RunControl:
-    """Ends a training run that cannot go on, the same way in every script, never losing the last checkpoint.
-
-    - Ctrl-C (SIGINT) and SIGTERM only set `stop`. The script finishes the epoch, writes its checkpoint and
-      calls `stopped(epoch)`: a line with the exact --resume command, exit status 128 + signal (130, 143).
-      A second signal exits at once; the last checkpoint on disk stays.
-    - `check(epoch, terms)`: the first non-finite loss term ends the run (exit 1) before its backward pass.
-    - `check_weights(epoch, modules)` before every checkpoint: non-finite weights are never written, so the
-      checkpoint on disk is always the last one with finite weights.
-    - `exit(status, message)`: any other failure (a worker that died), with the last checkpoint's resume line.
-    """
-
-    def __init__(self, script: str):
-        self.script, self.signum, self.checkpoint = script, None, None  # checkpoint: (path, epoch)
-        self._previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-
-    def _on_signal(self, signum, frame):
-        name = signal.Signals(signum).name
-        if self.signum is not None:  # os.write: safe inside a handler, unlike print
-            os.write(2, f"\n{self.script}: second {name}: stopping now; {self.last()}\n".encode())
-            os._exit(128 + signum)
-        self.signum = signum
-        os.write(2, f"\n{self.script}: {name}: stopping after this epoch, with a checkpoint "
-                    f"(send it again to stop at once)\n".encode())
-
-    @property
-    def stop(self) -> bool:
-        return self.signum is not None
-
-    def saved(self, path: str, epoch: int):
-        self.checkpoint = (path, epoch)
-
-    def last(self) -> str:
-        if self.checkpoint is None:
-            return "no checkpoint was written yet"
-        path, epoch = self.checkpoint
-        return f"last checkpoint {path} (epoch {epoch}); resume with: python {sys.argv[0]} --resume {path}"
-
-    def exit(self, status: int, message: str):
-        self.close()
-        print(f"{self.script}: {message}; {self.last()}", file=sys.stderr, flush=True)
-        sys.exit(status)
-
-    def stopped(self, epoch: int):
-        self.exit(128 + self.signum, f"stopped by {signal.Signals(self.signum).name} after epoch {epoch}")
-
-    def worker_died(self, error: Exception):
-        """A LinearizedBatch worker ended: exit 1, or 128 + signal when a signal to the whole process group
-        stopped the workers too."""
-        if self.stop:
-            self.exit(128 + self.signum, f"stopped during an epoch whose workers got the signal too ({error})")
-        self.exit(1, f"error: {error}")
-
-    def check(self, epoch: int, terms: dict):
-        bad = [f"{k} = {v}" for k, v in terms.items() if not math.isfinite(v)]
-        if bad:
-            self.exit(1, f"error: non-finite loss at epoch {epoch} ({', '.join(bad)}), stopped before its "
-                         "gradient step; nothing of this epoch is saved")
-
-    def check_weights(self, epoch: int, modules: dict):
-        import torch
-
-        for k, m in modules.items():
-            tensors = m.state_dict().values() if hasattr(m, "state_dict") else [m]
-            if not all(bool(torch.isfinite(t).all()) for t in tensors if t.is_floating_point()):
-                self.exit(1, f"error: non-finite weights in {k} after epoch {epoch}; not written")
-
-    def close(self):
-        """Give the signals back to their previous handlers (the end of main, or a script run in-process)."""
-        for s, h in self._previous.items():
-            signal.signal(s, h)
-        self._previous = {}
-
-
-class LogProgress:
-    """The epoch loop's progress where stdout is not a terminal (a log file, nohup, CI, ablation.py's runs):
-    one line on stdout every `every` seconds, "ibol.py: epoch 120/800 (15%)  1.5 min  sps=5300 ret=-1.20",
-    with the figures of the last `set_postfix`. The same interface as the tqdm bar it stands in for."""
-
-    def __init__(self, script: str, start: int, total: int, every: float, out=None):
-        self.script, self.n, self.total, self.every, self.out = script, start, total, every, out
-        self.postfix, self.t0 = {}, time.monotonic()
-        self.last = self.t0
-
-    def __iter__(self):
-        for epoch in range(self.n, self.total):
-            yield epoch
-            self.n = epoch + 1
-            now = time.monotonic()
-            if now - self.last >= self.every:
-                self.last = now
-                figures = " ".join(f"{k}={v}" for k, v in self.postfix.items())
-                print(f"{self.script}: epoch {self.n}/{self.total} ({100 * self.n / self.total:.0f}%)  "
-                      f"{(now - self.t0) / 60:.1f} min  {figures}", file=self.out or sys.stdout, flush=True)
-
-    def set_postfix(self, refresh: bool = False, **figures):
-        self.postfix = figures
-
-    def close(self):
-        pass
-
-
-def progress(script: str, start: int, total: int, every: float = 60.0):
-    """The loop over epochs start..total-1: tqdm's bar on a terminal, else a `LogProgress` line every
-    `every` seconds, so that a run in a log file says where it is instead of nothing for minutes."""
-    if sys.stdout.isatty():
-        from tqdm import tqdm
-
-        return tqdm(range(start, total), initial=start, total=total, desc=script, mininterval=1.0)
-    return LogProgress(script, start, total, every)
+def rollout(env, act, z: np.ndarray, rng: np.random.Generator | None = None, chunk: int = 256):
+    """Roll out a skill policy act(obs (M, D), z (M, d)) -> actions (M, A) in a batched env, once from each
+    row of z (n, d), `chunk` rows at a time -> the location path (n, 1 + T * l, loc) of every inner step
+    (l = 1 on PointEnv) and the external return (n,) (appendix G: the env's reward over every inner step).
+    rng: PointEnv's reset generator (None: the batch's own). The evaluation of every skill script."""
+    paths, returns = [], []
+    for i in range(0, len(z), chunk):
+        zc = z[i:i + chunk]
+        s = env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)
+        path, ret = [s[:, None, list(env.loc_dims)]], np.zeros(len(zc))
+        for _ in range(env.horizon):
+            s = env.step(act(s, zc))
+            path.append(env.trace)  # (chunk, l, loc)
+            ret += env.reward
+        paths.append(np.concatenate(path, 1))
+        returns.append(ret)
+    return np.concatenate(paths), np.concatenate(returns)
 
 
 # ----------------------------------------------------------------------------------------------------
-# MuJoCo (appendix I.2) and the linearizer checkpoint (appendix H, SPEC section 4)
+# MuJoCo (appendix I.2) and the linearizer checkpoint (appendix H)
 def make_mujoco(name: str, horizon: int | None = None) -> gym.Env:
     """gymnasium's v5 env with the authors' observations (obs dims 29/18/12/47) and horizon T."""
     if name not in MUJOCO:
@@ -607,7 +421,7 @@ class WorkerDied(RuntimeError):
 
 
 class LinearizedBatch:
-    """n linearized MuJoCo envs stepped by worker processes (SPEC section 4, "The linearized environment").
+    """n linearized MuJoCo envs stepped by worker processes (appendix H: the linearized environment).
 
     The action is a goal g in [-1, 1]^G (G = the checkpoint's goal dims) held for `macro_step` inner steps
     of the frozen deterministic linearizer (checkpoint=None: uniform random inner actions, the coverage

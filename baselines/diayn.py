@@ -16,8 +16,7 @@ SAC with a Beta policy: actions are sampled with Beta's reparameterized rsample,
 the action rescaled to [-1, 1] (the entropy is then independent of the env's action box, so the automatic
 target -dim(A) means the same on every env).
 
-Small default on PointEnv (appendix J's width 32 and lr 3e-4, 500 epochs instead of 5e3 (--paper);
-measured 3 min 56 s beside one other run; low-bias I 2.13 against 0.44 untrained):
+Small default on PointEnv (appendix J's width 32 and lr 3e-4, 500 epochs instead of 5e3 (--paper)):
     python baselines/diayn.py --env PointEnv
 On a linearizer (DIAYN-L: alpha automatic from 1e-2, appendix I.4; width 512 and lr 1e-4 with --paper):
     python baselines/diayn.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
@@ -34,12 +33,10 @@ metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` 
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
-import random
 import sys
-import time
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -48,15 +45,16 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 try:
     import metrics
     import pointenv
+    import runs
 except ImportError:  # run from the repo as baselines/diayn.py: the shared modules sit one level up
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     import metrics
     import pointenv
+    import runs
 
 
 @dataclass
@@ -148,28 +146,19 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 # ----------------------------------------------------------------------------------------------------
-# helpers (the same as ibol.py's, so that this file runs alone)
-def fail(msg: str, status: int = 2):
-    print(f"diayn.py: error: {msg}", file=sys.stderr)
-    sys.exit(status)
+# helpers
+fail = functools.partial(runs.fail, "diayn.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    if pointenv.nonfinite_fields(args):
-        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
-    try:
-        args.device = pointenv.torch_device(args.device, args.bf16).type
-    except ValueError as e:
-        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
-    for k in ("epochs", "num_trajectories", "grad_steps", "batch_size", "buffer_size", "hidden", "dim_z",
-              "threads", "eval_every", "eval_trajectories", "checkpoint_every", "workers"):
-        if getattr(args, k) < 1:
-            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    runs.check_args(args, "diayn.py", counts=("epochs", "num_trajectories", "grad_steps", "batch_size", "buffer_size",
+                                              "hidden", "dim_z", "threads", "eval_every", "eval_trajectories",
+                                              "checkpoint_every", "workers"))  # and finite floats, a usable device
     if not (args.alpha > 0 and args.lr > 0 and 0 < args.gamma <= 1 and 0 < args.tau <= 1):
         fail("--alpha and --lr must be > 0, --gamma and --tau in (0, 1]")
     if args.obs_norm not in ("random", "ema", "none"):
@@ -179,12 +168,6 @@ def resolve_args(args: Args) -> Args:
     if args.xyo and args.env == "PointEnv":
         fail("--xyo hides x-y, which is all of PointEnv's state")
     return args
-
-
-def atomic_save(obj, path: str):
-    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 class ObsNormalizer(nn.Module):
@@ -342,35 +325,18 @@ def collect(args, env, pi, norm, low, high):
     return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1), torch.stack(done, 1)
 
 
-@torch.no_grad()
-def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
-    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step
-    and the external return (M,) (appendix G: the env's reward summed over every inner step)."""
-    paths, returns = [], []
-    for i in range(0, len(z), chunk):
-        zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
-        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
-        for _ in range(env.horizon):
-            obs = views(args, env, norm, s)[0]
-            x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
-            path.append(env.trace)
-            ret += env.reward
-        paths.append(np.concatenate(path, 1))
-        returns.append(ret)
-    return np.concatenate(paths), np.concatenate(returns)
-
-
 def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills: the same protocol as ibol.py's)."""
-    def rollout(z, rng, chunk):
-        return rollout_skills(args, env, pi, norm, torch.from_numpy(z).to(low.device), low, high, rng, chunk)
+    @torch.no_grad()
+    def act(s, z):  # numpy states and skills -> env actions, with pi's mode (or a sample, --eval-sample)
+        obs, z = views(args, env, norm, torch.from_numpy(s).to(low.device))[0], torch.from_numpy(z).to(low.device)
+        return to_action(pi.sample(obs, z)[0] if args.eval_sample else pi.mode(obs, z), low, high)
 
     with torch.random.fork_rng():
         torch.manual_seed(args.seed + 10_000)
-        return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
+        return metrics.evaluate_skills(lambda z, rng, chunk: pointenv.rollout(env, act, z, rng, chunk),
+                                       lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
                                        policy="sample" if args.eval_sample else "mode", env=args.env,
@@ -385,7 +351,7 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "diayn", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, ckpt_in, "diayn", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -396,17 +362,12 @@ def main(args: Args):
     if ckpt is not None:
         run_dir = os.path.dirname(os.path.abspath(ckpt_in))
     else:
-        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        if os.path.exists(run_dir):
+        try:  # never an existing directory
+            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
+        except ValueError as e:
             env.close()
-            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-        os.makedirs(run_dir)
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump(vars(args), f, indent=1)
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
+            fail(str(e))
+    runs.seed_everything(args.seed, args.threads)
     env.action_space.seed(args.seed)
     device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
@@ -439,7 +400,7 @@ def main(args: Args):
     buf_n = buf_i = 0
     models = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "disc": disc, "obs_norm": norm}
     optimizers = {"q": q_opt, "pi": pi_opt, "disc": d_opt, "alpha": a_opt}
-    control = pointenv.RunControl("diayn.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    control = runs.RunControl("diayn.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
     ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
     if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
         try:
@@ -452,14 +413,10 @@ def main(args: Args):
             buf_n, buf_i = ckpt["buffer_n"], ckpt["buffer_i"]
             for k, v in buffer.items():
                 v[:buf_n] = ckpt["buffer"][k]
-            torch.set_rng_state(ckpt["rng"]["torch"])
-            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
-            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            runs.set_rng_state(ckpt["rng"], env.np_random, device)
             start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
-                 f"{str(e).splitlines()[0][:200]}")
+            fail(runs.misfit(ckpt_in, e))
         if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
             env.close()
             if not args.linearizer:
@@ -470,28 +427,18 @@ def main(args: Args):
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)
 
-    def checkpoint(epoch):
-        control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
-        atomic_save(pointenv.to_cpu({  # loadable without the training device
-            "algo": "diayn", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+    def checkpoint(epoch):  # never with non-finite weights
+        control.save(ckpt_path, epoch, models, {
+            "algo": "diayn", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
             "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
             "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
             "buffer": {k: v[:buf_n].clone() for k, v in buffer.items()}, "buffer_n": buf_n, "buffer_i": buf_i,
-            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
-                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
-        control.saved(ckpt_path, epoch)
+            "rng": runs.rng_state(env.np_random, device)})
 
-    def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
-        return seconds_before + time.time() - t0 - eval_seconds
-
-    writer = SummaryWriter(run_dir)
-    if start == 0:
-        writer.add_text("hyperparameters",
-                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer = runs.summary_writer(run_dir, args, start)
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = pointenv.progress("diayn.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    t0, result, info = time.time(), None, {}
-    eval_seconds = 0.0
+    bar = runs.progress("diayn.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    clock, result, info = runs.Clock(seconds_before), None, {}  # training seconds, evaluations excluded
     try:
         for epoch in bar:
             states, z, xs, alive, done = collect(args, env, pi, norm, low, high)
@@ -517,22 +464,22 @@ def main(args: Args):
                 b["done"] = b["done"].squeeze(-1)
                 b["pi_obs"], _ = views(args, env, norm, b["obs"])
                 b["pi_next"], d_next = views(args, env, norm, b["next"])
-                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                     d_loss = -disc.log_prob(d_next, b["z"]).mean()  # discriminator: maximize log q(z | s')
                 control.check(done_epochs, {"losses/discriminator": d_loss.item()})  # before any backward pass
                 d_opt.zero_grad()
                 d_loss.backward()
                 d_opt.step()
-                with torch.no_grad(), pointenv.autocast(device, args.bf16):  # the reward, current discriminator
+                with torch.no_grad(), runs.autocast(device, args.bf16):  # the reward, current discriminator
                     reward = diayn_reward(disc, d_next, b["z"], args.add_log_pz)
                 alpha = log_alpha.exp().detach()
-                with pointenv.autocast(device, args.bf16):
+                with runs.autocast(device, args.bf16):
                     q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
                 control.check(done_epochs, {"losses/q": q_loss.item()})
                 q_opt.zero_grad()
                 q_loss.backward()
                 q_opt.step()
-                with pointenv.autocast(device, args.bf16):
+                with runs.autocast(device, args.bf16):
                     pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
                 control.check(done_epochs, {"losses/policy": pi_loss.item()})
                 pi_opt.zero_grad()
@@ -546,7 +493,7 @@ def main(args: Args):
                     a_opt.step()
                 soft_update(args.tau, (q1, q1_t), (q2, q2_t))
             if done_epochs % 10 == 0 or done_epochs == args.epochs:
-                sps = (done_epochs - start) * steps_per_epoch / (time.time() - t0)
+                sps = (done_epochs - start) * steps_per_epoch / clock.elapsed()
                 info = {"losses/discriminator": d_loss.item(), "losses/q": q_loss.item(), "losses/policy": pi_loss.item(),
                         "losses/alpha": log_alpha.exp().item(), "losses/log_pi": logp.mean().item(),
                         "charts/reward": reward.mean().item(), "charts/SPS": sps}
@@ -559,15 +506,11 @@ def main(args: Args):
             if saved:
                 checkpoint(done_epochs)
             if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-                t_eval = time.time()
-                result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                                  env_steps=done_epochs * steps_per_epoch,
-                                  train_seconds=round(train_seconds(), 2))
-                eval_seconds += time.time() - t_eval
-                for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
-                             ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
-                             ("I_Z_S_low_bias", result["low_bias"]["mi"])):
-                    writer.add_scalar(f"metrics/{k}", v, done_epochs)
+                with clock.excluding():
+                    result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
+                                      env_steps=done_epochs * steps_per_epoch,
+                                      train_seconds=round(clock.train_seconds(), 2))
+                metrics.log_result(writer, result, done_epochs)
             if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
                 if not saved:
                     checkpoint(done_epochs)
@@ -582,10 +525,7 @@ def main(args: Args):
     env.close()
     if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
         print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, result['epoch'], run_dir)}")
-    p, lb = result["paper"], result["low_bias"]
-    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
-          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
-          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  {time.time() - t0:.0f}s")
+    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s")
     return run_dir
 
 

@@ -16,8 +16,7 @@ by default on PointEnv, the 6 states s_0, s_10, ..., s_50 a VALOR-L with l = 10 
 No curriculum: Achiam et al. grow the number of *discrete* contexts when the decoder is accurate enough;
 with continuous Gaussian contexts, as in the IBOL comparison, there is no count to grow.
 
-Small default on PointEnv (appendix J's width 32 and lr 3e-4, 2000 epochs instead of 5e3 (--paper);
-measured 2.5 minutes beside one other run; low-bias I 1.66 against 0.46 untrained):
+Small default on PointEnv (appendix J's width 32 and lr 3e-4, 2000 epochs instead of 5e3 (--paper)):
     python baselines/valor.py --env PointEnv
 On a linearizer (VALOR-L; small preset lr 1e-3, width 64; appendix I.4's width 512, lr 1e-4 with --paper):
     python baselines/valor.py --env Ant --linearizer checkpoints/ant_linearizer.pt2
@@ -33,12 +32,10 @@ metrics.json, traces.png with the same 49 fixed skills), so `python metrics.py` 
 
 from __future__ import annotations
 
-import json
+import functools
 import math
 import os
-import random
 import sys
-import time
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -47,15 +44,16 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
-from torch.utils.tensorboard import SummaryWriter
 
 try:
     import metrics
     import pointenv
+    import runs
 except ImportError:  # run from the repo as baselines/valor.py: the shared modules sit one level up
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     import metrics
     import pointenv
+    import runs
 
 
 @dataclass
@@ -144,28 +142,19 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 # ----------------------------------------------------------------------------------------------------
-# helpers (the same as ibol.py's, so that this file runs alone)
-def fail(msg: str, status: int = 2):
-    print(f"valor.py: error: {msg}", file=sys.stderr)
-    sys.exit(status)
+# helpers
+fail = functools.partial(runs.fail, "valor.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
     if args.env not in PRESETS:
         fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    if pointenv.nonfinite_fields(args):
-        fail(f"{', '.join(pointenv.nonfinite_fields(args))} must be finite")
-    try:
-        args.device = pointenv.torch_device(args.device, args.bf16).type
-    except ValueError as e:
-        fail(str(e))
     for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
-    for k in ("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z", "decoder_stride",
-              "threads", "eval_every", "eval_trajectories", "checkpoint_every", "workers"):
-        if getattr(args, k) < 1:
-            fail(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
+    runs.check_args(args, "valor.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
+                                              "decoder_stride", "threads", "eval_every", "eval_trajectories",
+                                              "checkpoint_every", "workers"))  # and finite floats, a usable device
     if not (args.alpha >= 0 and args.lr > 0 and args.encoder_init_std > 0):
         fail("--alpha must be >= 0, --lr and --encoder-init-std > 0")
     if args.obs_norm not in ("random", "ema", "none"):
@@ -175,12 +164,6 @@ def resolve_args(args: Args) -> Args:
     if args.xyo and args.env == "PointEnv":
         fail("--xyo hides x-y, which is all of PointEnv's state")
     return args
-
-
-def atomic_save(obj, path: str):
-    tmp = os.path.join(os.path.dirname(path), f".tmp{os.getpid()}.{os.path.basename(path)}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
 
 
 class ObsNormalizer(nn.Module):
@@ -334,35 +317,18 @@ def collect(args, env, pi, norm, low, high):
     return torch.stack(states, 1), z, torch.stack(xs, 1), torch.stack(alive, 1)
 
 
-@torch.no_grad()
-def rollout_skills(args, env, pi, norm, z, low, high, rng, chunk):
-    """Roll out pi(g | s, z) for each row of z -> the location path (M, 1 + T * l, loc) of every inner step
-    and the external return (M,) (appendix G: the env's reward summed over every inner step)."""
-    paths, returns = [], []
-    for i in range(0, len(z), chunk):
-        zc = z[i:i + chunk]
-        s = torch.from_numpy(env.reset(len(zc)) if rng is None else env.reset(len(zc), rng)).to(low.device)
-        path, ret = [s[:, None, list(env.loc_dims)].cpu().numpy()], np.zeros(len(zc))
-        for _ in range(env.horizon):
-            obs = views(args, env, norm, s)[0]
-            x = pi.sample(obs, zc)[0] if args.eval_sample else pi.mode(obs, zc)
-            s = torch.from_numpy(env.step(to_action(x, low, high))).to(low.device)
-            path.append(env.trace)
-            ret += env.reward
-        paths.append(np.concatenate(path, 1))
-        returns.append(ret)
-    return np.concatenate(paths), np.concatenate(returns)
-
-
 def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progress) -> dict:
     """Appendix I.6 metrics on 2000 z ~ N(0, I), the low-bias figure on 20000, and the traces figure
     (metrics.evaluate_skills: the same protocol as ibol.py's)."""
-    def rollout(z, rng, chunk):
-        return rollout_skills(args, env, pi, norm, torch.from_numpy(z).to(low.device), low, high, rng, chunk)
+    @torch.no_grad()
+    def act(s, z):  # numpy states and skills -> env actions, with pi's mode (or a sample, --eval-sample)
+        obs, z = views(args, env, norm, torch.from_numpy(s).to(low.device))[0], torch.from_numpy(z).to(low.device)
+        return to_action(pi.sample(obs, z)[0] if args.eval_sample else pi.mode(obs, z), low, high)
 
     with torch.random.fork_rng():
         torch.manual_seed(args.seed + 10_000)
-        return metrics.evaluate_skills(rollout, lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
+        return metrics.evaluate_skills(lambda z, rng, chunk: pointenv.rollout(env, act, z, rng, chunk),
+                                       lambda n: torch.randn(n, args.dim_z).numpy(), env.loc_range,
                                        args.eval_trajectories, args.seed, run_dir,
                                        f"{os.path.basename(run_dir)}  epoch {epoch}", epoch=epoch,
                                        policy="sample" if args.eval_sample else "mode", env=args.env,
@@ -377,7 +343,7 @@ def main(args: Args):
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = pointenv.resume_args(Args, ckpt_in, "valor", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, ckpt_in, "valor", args.epochs, device=args.device)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -388,17 +354,12 @@ def main(args: Args):
     if ckpt is not None:
         run_dir = os.path.dirname(os.path.abspath(ckpt_in))
     else:
-        run_dir = args.run_dir or os.path.join("runs", f"{args.env}__{args.exp_name}__{args.seed}__{int(time.time())}")
-        if os.path.exists(run_dir):
+        try:  # never an existing directory
+            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
+        except ValueError as e:
             env.close()
-            fail(f"run directory {run_dir} exists; a run never overwrites another (pick --run-dir)")
-        os.makedirs(run_dir)
-        with open(os.path.join(run_dir, "args.json"), "w") as f:
-            json.dump(vars(args), f, indent=1)
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
+            fail(str(e))
+    runs.seed_everything(args.seed, args.threads)
     env.action_space.seed(args.seed)
     device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
@@ -419,21 +380,17 @@ def main(args: Args):
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
 
     models = {"pi": pi, "decoder": decoder, "obs_norm": norm}
-    control = pointenv.RunControl("valor.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    control = runs.RunControl("valor.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
     ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
     if ckpt is not None:  # everything the next epoch reads: networks, optimizers, random streams
         try:
             for k, m in models.items():
                 m.load_state_dict(ckpt["model"][k])
             optimizer.load_state_dict(ckpt["optimizer"])
-            torch.set_rng_state(ckpt["rng"]["torch"])
-            if device.type == "cuda" and ckpt["rng"].get("cuda") is not None:
-                torch.cuda.set_rng_state(ckpt["rng"]["cuda"], device)
-            env.np_random.bit_generator.state = ckpt["rng"]["numpy"]
+            runs.set_rng_state(ckpt["rng"], env.np_random, device)
             start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
         except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(f"checkpoint {ckpt_in} does not fit these networks: {type(e).__name__}: "
-                 f"{str(e).splitlines()[0][:200]}")
+            fail(runs.misfit(ckpt_in, e))
         if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
             env.close()
             if not args.linearizer:
@@ -444,26 +401,16 @@ def main(args: Args):
             fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
         control.saved(ckpt_in, start)
 
-    def checkpoint(epoch):
-        control.check_weights(epoch, models)  # so the checkpoint on disk always holds finite weights
-        atomic_save(pointenv.to_cpu({  # loadable without the training device
-            "algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": train_seconds(),
+    def checkpoint(epoch):  # never with non-finite weights
+        control.save(ckpt_path, epoch, models, {
+            "algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
             "model": {k: m.state_dict() for k, m in models.items()}, "optimizer": optimizer.state_dict(),
-            "rng": {"torch": torch.get_rng_state(), "numpy": env.np_random.bit_generator.state,
-                    "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None}}), ckpt_path)
-        control.saved(ckpt_path, epoch)
+            "rng": runs.rng_state(env.np_random, device)})
 
-    def train_seconds():  # training wall-clock, evaluations excluded (the learning curves' x axis)
-        return seconds_before + time.time() - t0 - eval_seconds
-
-    writer = SummaryWriter(run_dir)
-    if start == 0:
-        writer.add_text("hyperparameters",
-                        "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    writer = runs.summary_writer(run_dir, args, start)
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = pointenv.progress("valor.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    t0, result, info = time.time(), None, {}
-    eval_seconds = 0.0
+    bar = runs.progress("valor.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    clock, result, info = runs.Clock(seconds_before), None, {}  # training seconds, evaluations excluded
     try:
         for epoch in bar:
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
@@ -477,14 +424,14 @@ def main(args: Args):
                 batch["dec_len"] = alive.sum(1).long() // args.decoder_stride + 1
             done_epochs = epoch + 1
             for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
-                with pointenv.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                     loss, info = valor_losses(args, pi, decoder, batch)
                 control.check(done_epochs, info)  # a non-finite term stops the run before its backward pass
                 optimizer.zero_grad()
                 loss.backward()
                 optimizer.step()
             if done_epochs % 10 == 0 or done_epochs == args.epochs:
-                sps = (done_epochs - start) * steps_per_epoch / (time.time() - t0)
+                sps = (done_epochs - start) * steps_per_epoch / clock.elapsed()
                 info["charts/SPS"] = sps
                 for k, v in info.items():
                     writer.add_scalar(k, v, done_epochs)
@@ -494,15 +441,11 @@ def main(args: Args):
             if saved:
                 checkpoint(done_epochs)
             if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-                t_eval = time.time()
-                result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                                  env_steps=done_epochs * steps_per_epoch,
-                                  train_seconds=round(train_seconds(), 2))
-                eval_seconds += time.time() - t_eval
-                for k, v in (("I_Z_S", result["paper"]["mi"]), ("I_Z_S_chance", result["paper"]["chance"]["mi"]),
-                             ("SEPIN@1", result["paper"]["sepin@1"]), ("WSEPIN", result["paper"]["wsepin"]),
-                             ("I_Z_S_low_bias", result["low_bias"]["mi"])):
-                    writer.add_scalar(f"metrics/{k}", v, done_epochs)
+                with clock.excluding():
+                    result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
+                                      env_steps=done_epochs * steps_per_epoch,
+                                      train_seconds=round(clock.train_seconds(), 2))
+                metrics.log_result(writer, result, done_epochs)
             if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
                 if not saved:
                     checkpoint(done_epochs)
@@ -517,10 +460,7 @@ def main(args: Args):
     env.close()
     if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
         print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, result['epoch'], run_dir)}")
-    p, lb = result["paper"], result["low_bias"]
-    print(f"{run_dir}: epoch {result['epoch']}  I(Z;S_T) {p['mi']:.3f} (chance {p['chance']['mi']:.3f}, "
-          f"B=32, N={p['n']})  SEPIN@1 {p['sepin@1']:.3f}  WSEPIN {p['wsepin']:.3f}  "
-          f"low-bias I {lb['mi']:.3f} (chance {lb['chance']['mi']:.3f}, B=8, N={lb['n']})  {time.time() - t0:.0f}s")
+    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s")
     return run_dir
 
 

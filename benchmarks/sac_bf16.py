@@ -23,6 +23,7 @@ import torch
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 import linearizer_sac as L  # noqa: E402
 import pointenv  # noqa: E402
+import runs  # noqa: E402
 
 
 def main():
@@ -52,12 +53,12 @@ def main():
     cpu = torch.device("cpu")
 
     def step(bf16):
-        with pointenv.autocast(cpu, bf16):
+        with runs.autocast(cpu, bf16):
             ql = L.critic_loss(args, batch, actor, q1, q2, q1t, q2t, alpha)
         qo.zero_grad()
         ql.backward()
         qo.step()
-        with pointenv.autocast(cpu, bf16):
+        with runs.autocast(cpu, bf16):
             pl, _ = L.actor_loss(batch, actor, q1, q2, alpha)
         po.zero_grad()
         pl.backward()
@@ -67,7 +68,7 @@ def main():
         losses = {}
         for bf16 in (False, True):
             torch.manual_seed(1)
-            with pointenv.autocast(cpu, bf16):
+            with runs.autocast(cpu, bf16):
                 losses[bf16] = (float(L.critic_loss(args, batch, actor, q1, q2, q1t, q2t, alpha)),
                                 float(L.actor_loss(batch, actor, q1, q2, alpha)[0]))
     flags = subprocess.run("lscpu", capture_output=True, text=True).stdout if sys.platform == "linux" else ""

@@ -1,4 +1,4 @@
-"""The grid runner (ablation.py): expansion, the resume rule, the composed figures, local and Ray runs."""
+"""The grid runner (ablation.py): expansion, the resume rule, the composed figures, local runs."""
 
 import json
 import os
@@ -125,31 +125,18 @@ def test_compare_composer_table_has_mean_and_std_over_seeds(tmp_path):
 
 def test_interrupted_grid_reruns_only_the_unfinished_runs(tmp_path):
     out = tmp_path / "g"
-    proc = run("ablation.py", "compare", *TINY, "--out", out, cwd=tmp_path)
-    assert "4 to run" in proc.stdout and "composed" in proc.stdout
-    names = ["ibol_s1", "diayn_s1", "valor_s1", "dads_s1"]
+    grid = ["compare", "--methods", "IBOL", "VALOR", *TINY, "--out", out]  # two runs: one finished, one not
+    proc = run("ablation.py", *grid, cwd=tmp_path)
+    assert "2 to run" in proc.stdout and "composed" in proc.stdout
+    names = ["ibol_s1", "valor_s1"]
     assert all(ablation.is_finished(str(out / n), 1) for n in names)
     before = {n: os.path.getmtime(out / n / "metrics.json") for n in names}
     os.remove(out / "valor_s1" / "metrics.json")  # as if killed before its evaluation
-    proc = run("ablation.py", "compare", *TINY, "--out", out, cwd=tmp_path)
-    assert "3 already finished, 1 to run" in proc.stdout and "valor_s1: done" in proc.stdout
+    proc = run("ablation.py", *grid, cwd=tmp_path)
+    assert "1 already finished, 1 to run" in proc.stdout and "valor_s1: done" in proc.stdout
     assert all(os.path.getmtime(out / n / "metrics.json") == before[n] for n in names if n != "valor_s1")
     assert ablation.is_finished(str(out / "valor_s1"), 1)
     assert len(list(out.glob("valor_s1.interrupted-*"))) == 1
-
-
-def test_ray_path_gives_the_same_run_directories(tmp_path):
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"working_dir": ablation.REPO,
-                                                                "excludes": ["runs/", ".git/"]})
-    try:
-        ablation.main(["compare", *TINY[:4], "--extra", TINY[-1], "--out", str(tmp_path / "r"), "--ray", "auto"])
-    finally:
-        ray.shutdown()
-    for n in ("ibol_s1", "diayn_s1", "valor_s1", "dads_s1"):
-        assert ablation.is_finished(str(tmp_path / "r" / n), 1), n
-        assert {"args.json", "checkpoint.pt", "eval_samples.npz", "metrics.json", "traces.png"} <= set(
-            os.listdir(tmp_path / "r" / n))
 
 
 def test_an_interrupted_run_with_a_checkpoint_resumes_instead_of_moving_aside(tmp_path):

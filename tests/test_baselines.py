@@ -230,7 +230,7 @@ def test_valor_cli_reaches_every_optimizer_step(tmp_path):
 @pytest.mark.parametrize("script", ["diayn", "dads", "valor"])
 def test_runs_when_copied_alone(tmp_path, script):
     shutil.copy(REPO / "baselines" / f"{script}.py", tmp_path / f"{script}.py")
-    for f in ("pointenv.py", "metrics.py"):
+    for f in ("pointenv.py", "metrics.py", "runs.py"):
         shutil.copy(REPO / f, tmp_path / f)
     run(f"{script}.py", *TINY, *([] if script == "valor" else SAC_TINY), cwd=tmp_path)
     (run_dir,) = (tmp_path / "runs").iterdir()

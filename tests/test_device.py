@@ -14,6 +14,7 @@ import tyro
 
 import linearizer_sac as L
 import pointenv
+import runs
 from conftest import REPO, TINY_LIN, run
 
 sys.path.insert(0, str(REPO / "baselines"))  # the baselines as modules, as tests/test_baselines.py imports them
@@ -137,7 +138,7 @@ def test_bf16_rounds_only_the_matrix_products():
     out = {}
     for bf16 in (False, True):
         torch.manual_seed(1)
-        with pointenv.autocast(torch.device("cpu"), bf16):
+        with runs.autocast(torch.device("cpu"), bf16):
             a, logp = actor.sample(obs, goal)
             out[bf16] = (a, logp, q(obs, goal, a))
     for x32, x16 in zip(out[False], out[True]):

@@ -93,18 +93,28 @@ def test_every_command_block_runs_on_a_tiny_budget(command, tmp_path, monkeypatc
     assert (run_dir / "metrics.json").is_file()
 
 
+# A grid's cut to fewer runs where its runs differ only in flags that other tests cover (the coverage grid's
+# reward x l: tests/test_linearizer.py runs both rewards and every l); the composer then draws the runs it has.
+GRID_RUNS = {"coverage": {"lin_inner_l1_s1", "lin_euclidean_l100_s1"}}
+
+
 def _run_grid(args, out):
     """ablation.py ARGS on a tiny budget: expand the grid (--dry-run), run each printed run in-process with its
-    script's tiny flags, then ablation.py itself, which finds every run finished and composes the figure."""
+    script's tiny flags, each evaluated once (at its last epoch: the learning-curve composer has its own test,
+    tests/test_ablation.py), then ablation.py itself, which finds every run finished and composes the figure."""
     ablation = _module("ablation.py")
     runs = ablation.main([*args, "--out", str(out), "--dry-run"])
     assert runs, args
-    for r in runs:
+    cut = GRID_RUNS.get(args[0])
+    for r in runs if cut is None else [r for r in runs if r.name in cut]:
         script, *printed = r.command(str(out / r.name), 1, [])
         module = _module(script)
-        module.main(tyro.cli(module.Args, args=[*printed, *TINY[script]]))
+        once = ["--eval-every", TINY[script][TINY[script].index("--epochs") + 1]] if "eval_every" in vars(
+            module.Args) else []
+        module.main(tyro.cli(module.Args, args=[*printed, *TINY[script], *once]))
         assert ablation.is_finished(str(out / r.name), r.epochs), r.name
-    assert ablation.main([*args, "--out", str(out)]) == runs  # nothing left to run: it composes
+    composed = ablation.main([*args, "--out", str(out), *([] if cut is None else ["--compose-only"])])
+    assert composed == runs  # nothing left to run: it composes
     return runs
 
 
@@ -137,8 +147,6 @@ def test_every_grid_command_runs_on_a_tiny_budget_and_composes(command, tmp_path
         printed = r.command(str(tmp_path / r.name), 1, [])
         assert (REPO / printed[0]).is_file()
         tyro.cli(_module(printed[0]).Args, args=printed[1:])
-    if "--ray" in args:  # the same runs as the grid without it (above); Ray itself: tests/test_ablation.py
-        return
     if "compare" == grid and "--env" in args:
         out = _tiny_ant_compare(tmp_path_factory) / "compare_Ant"
         table = (out / "compare_table.md").read_text()

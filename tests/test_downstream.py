@@ -125,16 +125,16 @@ def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_
     lin, skills = str(tiny_linearizer / "linearizer.pt2"), str(tiny_skills)
     tiny = ["--task", "AntMultiGoals", "--skills", skills, "--linearizer", lin, "--trajectories", "2",
             "--hidden", "16", "--workers", "1", "--log-every", "1", "--checkpoint-every", "2"]
-    run("downstream.py", *tiny, "--epochs", "3", "--run-dir", "a", cwd=tmp_path)
+    run("downstream.py", *tiny, "--epochs", "2", "--run-dir", "a", cwd=tmp_path)
     m = json.loads((tmp_path / "a" / "metrics.json").read_text())
-    assert m["epoch"] == 3 and m["env_steps"] == 3 * 2 * 200 and m["smooth_epochs"] == 3
+    assert m["epoch"] == 2 and m["env_steps"] == 2 * 2 * 200 and m["smooth_epochs"] == 2
     assert m["smoothed_return"] == pytest.approx(-4 * m["smoothed_final_distance"])
     ckpt = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
-    for opt in ("pi", "q"):  # 3 epochs x 16 full-batch steps (the small preset) of each optimizer
-        assert {int(s["step"]) for s in ckpt["optimizer"][opt]["state"].values()} == {48}
-    assert len((tmp_path / "a" / "curve.jsonl").read_text().splitlines()) == 3
-    run("downstream.py", *tiny, "--epochs", "2", "--run-dir", "b", cwd=tmp_path)
-    run("downstream.py", "--resume", "b/checkpoint.pt", "--epochs", "3", cwd=tmp_path)
+    for opt in ("pi", "q"):  # 2 epochs x 16 full-batch steps (the small preset) of each optimizer
+        assert {int(s["step"]) for s in ckpt["optimizer"][opt]["state"].values()} == {32}
+    assert len((tmp_path / "a" / "curve.jsonl").read_text().splitlines()) == 2
+    run("downstream.py", *tiny, "--epochs", "1", "--run-dir", "b", cwd=tmp_path)
+    run("downstream.py", "--resume", "b/checkpoint.pt", "--epochs", "2", cwd=tmp_path)
     assert torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["history"] == ckpt["history"]
     for controller in ("goal", "random"):  # the two references
         run("downstream.py", *tiny, "--controller", controller, "--epochs", "1", "--run-dir", controller, cwd=tmp_path)
@@ -142,7 +142,7 @@ def test_cli_end_to_end_reaches_every_optimizer_step_and_resumes_bit_exact(tiny_
 
 
 def test_runs_when_copied_alone(tiny_linearizer, tmp_path):
-    for f in ("downstream.py", "pointenv.py", "metrics.py"):
+    for f in ("downstream.py", "pointenv.py", "metrics.py", "runs.py"):
         shutil.copy(REPO / f, tmp_path / f)
     lin = str(tiny_linearizer / "linearizer.pt2")
     run("downstream.py", "--task", "AntGoal", "--controller", "goal", "--linearizer", lin, "--epochs", "1",

@@ -354,8 +354,8 @@ def test_resume_refuses_mismatched_or_finished_checkpoints(tmp_path):
 
 
 def test_runs_when_copied_alone(tmp_path):
-    """ibol.py with pointenv.py and metrics.py in an empty folder, nothing else on the path."""
-    for f in ("ibol.py", "pointenv.py", "metrics.py"):
+    """ibol.py with pointenv.py, metrics.py and runs.py in an empty folder, nothing else on the path."""
+    for f in ("ibol.py", "pointenv.py", "metrics.py", "runs.py"):
         shutil.copy(REPO / f, tmp_path / f)
     run("ibol.py", *TINY, "--no-u", cwd=tmp_path)  # the copy in tmp_path is the one run
     (run_dir,) = (tmp_path / "runs").iterdir()

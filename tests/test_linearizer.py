@@ -179,7 +179,7 @@ def test_bad_input(tmp_path, args, message):
 
 
 def test_runs_when_copied_alone(tmp_path):
-    for f in ("linearizer_sac.py", "pointenv.py", "metrics.py"):
+    for f in ("linearizer_sac.py", "pointenv.py", "metrics.py", "runs.py"):
         shutil.copy(REPO / f, tmp_path / f)
     run("linearizer_sac.py", "--env", "Hopper", *TINY_LIN, cwd=tmp_path)
     (run_dir,) = (tmp_path / "runs").iterdir()
@@ -279,19 +279,29 @@ def test_ibol_capture_video_asks_8_skills_for_goals(tiny_linearizer, tmp_path, m
     assert len({tuple(np.round(r, 6)) for r in g}) == 8  # 8 different skills z give 8 different goals
 
 
-def test_benchmarks_run_and_print_every_figure(tmp_path):
-    """The benchmark scripts are not timed here; this keeps them runnable as the scripts they import change."""
-    out = run("benchmarks/mujoco_steps.py", "--env", "Ant", "--steps", "400", "--sac-seconds", "0.05",
+# The benchmark scripts are not timed here; these keep them runnable as the scripts they import change, each on
+# its smallest setting, one test per script so that the two test processes share them.
+def test_benchmark_mujoco_steps_prints_every_rate(tmp_path):
+    out = run("benchmarks/mujoco_steps.py", "--env", "Ant", "--steps", "200", "--sac-seconds", "0.05",
               cwd=tmp_path).stdout
     rates = [float(line.split(":")[-1].split()[0]) for line in out.splitlines() if "steps/s" in line]
     assert len(rates) == 8 and all(r > 0 for r in rates), out  # (a), (b), (b'), (c), 4 SAC rates
+
+
+def test_benchmark_paper_costs_prints_the_projection(tmp_path):
     out = run("benchmarks/paper_costs.py", "--only", "PointEnv", "--threads", "1", "--out", "pc", cwd=tmp_path).stdout
     row = [line for line in out.splitlines() if line.startswith("| `ibol.py --env PointEnv --paper`")]
     assert len(row) == 1 and float(row[0].split("|")[2]) > 0 and "5,000" in row[0], out
+
+
+def test_benchmark_ibol_epoch_prints_every_share_against_another_checkout(tmp_path):
     out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", "--against", REPO, cwd=tmp_path).stdout
     rows = [line for line in out.splitlines() if line.strip().startswith("1 ")]
     assert f"{ibol.PRESETS['PointEnv']['epochs']} ep." in out and len(rows) == 4, out  # 3 cases + the other checkout
     assert any(f"{REPO.name}: defaults" in r for r in rows) and all(r.count("%)") == 5 for r in rows), out
+
+
+def test_benchmark_startup_times_imports_runs_and_tests(tmp_path):
     out = run("benchmarks/startup.py", "--rounds", "1", "--only", "metrics.py", "pointenv.py", "--against", REPO,
               cwd=tmp_path).stdout
     rows = {line.split()[0]: [float(x) for x in line.split()[1:]] for line in out.splitlines()[2:]}

@@ -152,6 +152,33 @@ def test_cli_table_and_bin_figure(tmp_path):
     assert (tmp_path / "fig.png").stat().st_size > 10_000 and (tmp_path / "m.json").exists()
 
 
+def test_runs_are_coloured_by_method_and_styled_by_seed():
+    """Issue 30: a figure that mixes methods and seeds gives a method one colour (the paper's convention) and a
+    seed one line style and marker, whatever the order of the runs; a name without _sN is a method alone."""
+    names = ["ant_ibol_s1", "ant_diayn_s2", "ant_ibol_s2", "ant_diayn_s1", "goal"]
+    assert [M.method_and_seed(n) for n in names] == [("ant_ibol", 1), ("ant_diayn", 2), ("ant_ibol", 2),
+                                                    ("ant_diayn", 1), ("goal", None)]
+    assert M.run_styles(names) == [("C0", "-", "o"), ("C1", "--", "s"), ("C0", "--", "s"), ("C1", "-", "o"),
+                                   ("C2", "-", "o")]
+
+
+def test_the_bin_sweep_of_two_methods_on_two_seeds_colours_by_method(tmp_path):
+    """The composed figure itself (fabricated runs): one colour per method, one line style per seed, each
+    run's chance level dotted in its colour."""
+    for k, name in enumerate(["ibol_s1", "ibol_s2", "diayn_s1", "diayn_s2"]):
+        fake_run(tmp_path / name, 1.0 if "ibol" in name else 0.3, k)
+    names = ["ibol_s1", "ibol_s2", "diayn_s1", "diayn_s2"]
+    samples = [M._load_samples(str(tmp_path / n)) for n in names]
+    ranges = (M.minmax_range(*[x["z"] for x in samples]), M.minmax_range(*[x["s"] for x in samples]))
+    lines = M._plot_bin_sweep(names, samples, ranges, str(tmp_path / "fig.png"))
+    drawn = [ln for ln in lines if not ln[0].startswith("_")]  # the runs; the chance lines are unlabelled
+    assert drawn == [("ibol_s1", "C0", "-", "o"), ("ibol_s2", "C0", "--", "s"), ("diayn_s1", "C1", "-", "o"),
+                     ("diayn_s2", "C1", "--", "s")]
+    chance = [ln for ln in lines if ln[0].startswith("_")]
+    assert [(c, st) for _, c, st, _ in chance] == [("C0", ":"), ("C0", ":"), ("C1", ":"), ("C1", ":")]
+    assert (tmp_path / "fig.png").stat().st_size > 10_000
+
+
 def test_cli_missing_samples_is_a_clear_error(tmp_path):
     proc = run("metrics.py", "nowhere", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr

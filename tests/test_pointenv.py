@@ -75,23 +75,15 @@ def test_a_humanoid_that_falls_holds_its_last_state():
         batch.close()
 
 
-def test_progress_prints_a_line_when_stdout_is_not_a_terminal(monkeypatch):
-    """Off a terminal the epoch loop prints 'script: epoch n/total (p%)  t min  figures' every `every`
-    seconds (here 0: after every epoch), with the last set_postfix, and iterates start..total-1."""
-    import io
-
-    out = io.StringIO()
-    bar = pointenv.LogProgress("ibol.py", 2, 5, every=0.0, out=out)
-    seen = []
-    for epoch in bar:
-        seen.append(epoch)
-        bar.set_postfix(ret="-1.25", sps="900", refresh=False)
-    bar.close()
-    lines = out.getvalue().splitlines()
-    assert seen == [2, 3, 4] and len(lines) == 3
-    assert lines[0].startswith("ibol.py: epoch 3/5 (60%)  ") and lines[-1].startswith("ibol.py: epoch 5/5 (100%)")
-    assert lines[-1].endswith("ret=-1.25 sps=900")
-    quiet = io.StringIO()
-    assert list(pointenv.LogProgress("x", 0, 3, every=3600.0, out=quiet)) == [0, 1, 2] and quiet.getvalue() == ""
-    monkeypatch.setattr("sys.stdout", io.StringIO())  # not a terminal: the line printer, not tqdm
-    assert isinstance(pointenv.progress("ibol.py", 0, 3), pointenv.LogProgress)
+def test_rollout_gives_every_step_of_a_designed_policy_in_chunks():
+    """pointenv.rollout (every script's evaluation rollouts): act(s, z) = 0.1 z moves each agent by 0.1 z a
+    step, so the path is s_0 + 0.1 t z at every t, in chunks of any size; PointEnv's return is 0."""
+    batch = pointenv.make_batch_env("PointEnv", seed=0)
+    z = np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, 1.0]], np.float32)
+    rng = np.random.default_rng(5)
+    paths, returns = pointenv.rollout(batch, lambda s, zc: 0.1 * zc, z, rng, chunk=2)
+    s0 = np.random.default_rng(5).uniform(-0.05, 0.05, (2, 2)).astype(np.float32)  # the first chunk's resets
+    assert paths.shape == (3, 51, 2) and returns.tolist() == [0.0, 0.0, 0.0]
+    expected = s0[:, None] + 0.1 * np.arange(51)[None, :, None] * z[:2, None]
+    np.testing.assert_allclose(paths[:2], expected, atol=1e-5)
+    np.testing.assert_allclose(paths[2, -1] - paths[2, 0], 5.0 * z[2], atol=1e-5)

@@ -14,6 +14,7 @@ import time
 import pytest
 import torch
 
+import runs
 from conftest import REPO, run
 
 # tiny budgets, long enough in epochs to be interrupted mid-way (startup is most of their time)
@@ -39,12 +40,12 @@ def start(script, *args, cwd):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def wait_for(path, proc, timeout=300):
+def wait_for(path, proc, timeout=300, poll=0.02):
     t0 = time.time()
     while not path.exists():
         assert proc.poll() is None, proc.communicate()
         assert time.time() - t0 < timeout
-        time.sleep(0.02)
+        time.sleep(poll)
 
 
 def last_line(text):
@@ -128,9 +129,7 @@ def test_a_non_finite_loss_stops_the_run_and_leaves_the_last_finite_checkpoint_u
 
 
 def test_non_finite_weights_are_never_checkpointed(capsys):
-    import pointenv
-
-    control = pointenv.RunControl("test")
+    control = runs.RunControl("test")
     net = torch.nn.Linear(2, 2)
     control.check_weights(1, {"net": net})  # finite: nothing happens
     with torch.no_grad():
@@ -174,10 +173,13 @@ def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folde
                        "--checkpoint-every 5 --eval-every 150"]
     first = start("ablation.py", *grid, cwd=tmp_path)
     name = "ibol_s1"  # the grid's one run
-    wait_for(tmp_path / "g" / name / "checkpoint.pt", first)
+    wait_for(tmp_path / "g" / f"{name}.log", first)  # the runner holds the lock; its run is starting
     second = run("ablation.py", *grid, cwd=tmp_path, check=False)  # a second runner on the same folder
     assert second.returncode == 2 and "another ablation.py (pid" in second.stderr
     assert len(second.stderr.strip().splitlines()) == 1
+    # the signal right after the first checkpoint (epoch 5 of 150): a tiny epoch takes tens of milliseconds,
+    # so waiting for anything slower here (the second runner above) could let the run finish first
+    wait_for(tmp_path / "g" / name / "checkpoint.pt", first, poll=0.002)
     first.send_signal(signal.SIGINT)
     out, err = first.communicate(timeout=120)
     assert first.returncode == 130 and "Traceback" not in err, err
@@ -195,7 +197,7 @@ def test_ablation_resumes_interrupted_runs_passes_signals_on_and_locks_its_folde
 PROBE = """
 import os, sys
 print(__name__, os.getcwd(), sys.argv[1:], sys.path[0], os.environ.get("IBOL_PROBE"))
-print(sorted(m for m in ("pointenv", "metrics", "ibol", "conftest") if m in sys.modules))
+print(sorted(m for m in ("pointenv", "metrics", "runs", "ibol", "conftest") if m in sys.modules))
 if sys.argv[1] == "exit":
     sys.exit(3)
 if sys.argv[1] == "raise":
@@ -220,3 +222,75 @@ def test_a_warm_run_is_the_same_process_as_a_cold_one(tmp_path, monkeypatch, mod
     assert first == f"__main__ {here} ['{mode}', 'a b'] {here} set by the test" and second == "[]", first
     last = lambda p: p.stderr.strip().splitlines()[-1] if p.stderr.strip() else ""  # noqa: E731
     assert last(warm) == last(cold) == ("ValueError: probe" if mode == "raise" else "")
+
+
+def test_progress_prints_a_line_when_stdout_is_not_a_terminal(monkeypatch):
+    """Off a terminal the epoch loop prints 'script: epoch n/total (p%)  t min  figures' every `every`
+    seconds (here 0: after every epoch), with the last set_postfix, and iterates start..total-1."""
+    import io
+
+    out = io.StringIO()
+    bar = runs.LogProgress("ibol.py", 2, 5, every=0.0, out=out)
+    seen = []
+    for epoch in bar:
+        seen.append(epoch)
+        bar.set_postfix(ret="-1.25", sps="900", refresh=False)
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert seen == [2, 3, 4] and len(lines) == 3
+    assert lines[0].startswith("ibol.py: epoch 3/5 (60%)  ") and lines[-1].startswith("ibol.py: epoch 5/5 (100%)")
+    assert lines[-1].endswith("ret=-1.25 sps=900")
+    quiet = io.StringIO()
+    assert list(runs.LogProgress("x", 0, 3, every=3600.0, out=quiet)) == [0, 1, 2] and quiet.getvalue() == ""
+    monkeypatch.setattr("sys.stdout", io.StringIO())  # not a terminal: the line printer, not tqdm
+    assert isinstance(runs.progress("ibol.py", 0, 3), runs.LogProgress)
+
+
+def test_new_run_dir_writes_args_and_never_reuses_a_directory(tmp_path, monkeypatch):
+    """runs.new_run_dir: runs/{parts}__{time} or --run-dir, with args.json; an existing one is refused."""
+    from types import SimpleNamespace
+
+    monkeypatch.chdir(tmp_path)
+    args = SimpleNamespace(run_dir=None, seed=3, lr=1e-3)
+    monkeypatch.setattr(runs.time, "time", lambda: 1234.5)
+    d = runs.new_run_dir(args, "PointEnv", "ibol", 3)
+    assert d == os.path.join("runs", "PointEnv__ibol__3__1234")
+    assert (tmp_path / d / "args.json").read_text() == '{\n "run_dir": null,\n "seed": 3,\n "lr": 0.001\n}'
+    with pytest.raises(ValueError, match="exists; a run never overwrites another"):
+        runs.new_run_dir(args, "PointEnv", "ibol", 3)
+    args.run_dir = str(tmp_path / "mine")
+    assert runs.new_run_dir(args, "ignored") == args.run_dir and (tmp_path / "mine" / "args.json").is_file()
+
+
+def test_check_args_refuses_each_bad_value_with_one_line(capsys):
+    from types import SimpleNamespace
+
+    def refused(**fields):
+        args = SimpleNamespace(**{"epochs": 2, "beta": 0.1, "device": None, "bf16": False, **fields})
+        with pytest.raises(SystemExit) as e:
+            runs.check_args(args, "x.py", counts=("epochs",), non_negative=("beta",))
+        return e.value.code, capsys.readouterr().err
+
+    assert refused(epochs=0) == (2, "x.py: error: --epochs must be >= 1, got 0\n")
+    assert refused(beta=-1.0) == (2, "x.py: error: --beta must be >= 0, got -1.0\n")
+    assert refused(beta=math.nan) == (2, "x.py: error: --beta must be finite\n")
+    assert refused(device="tpu") == (2, "x.py: error: unknown device 'tpu'; known: cpu, cuda, mps\n")
+    args = SimpleNamespace(epochs=1, beta=0.0, device=None, bf16=False)
+    runs.check_args(args, "x.py", counts=("epochs",), non_negative=("beta",))
+    assert args.device == "cpu"
+
+
+def test_clock_counts_training_seconds_without_evaluations(monkeypatch):
+    now = iter([100.0, 103.0, 110.0, 112.0, 112.0])  # start, evaluation 103-110, then two readings at 112
+    monkeypatch.setattr(runs.time, "time", lambda: next(now))
+    clock = runs.Clock(seconds_before=50.0)
+    with clock.excluding():
+        pass
+    assert clock.train_seconds() == 50.0 + 12.0 - 7.0 and clock.elapsed() == 12.0
+
+
+def test_atomic_save_leaves_only_the_finished_file(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    runs.atomic_save({"epoch": 3}, str(path))
+    runs.atomic_save({"epoch": 4}, str(path))
+    assert os.listdir(tmp_path) == ["checkpoint.pt"] and torch.load(path, weights_only=True) == {"epoch": 4}
