@@ -15,7 +15,8 @@ Each grid expands into runs of the repo's scripts with the flags of the paper's 
 OUT/NAME (default runs/ablation/GRID/NAME) by --workers local processes. The same command again skips
 finished runs and resumes interrupted ones from their checkpoint.pt (one without a checkpoint is moved
 aside and rerun); Ctrl-C or SIGTERM stops the running runs at an epoch boundary with a checkpoint. The
-figure is composed from the runs' outputs at the end; --compose-only redraws it (docs/ablation.md).
+figure is composed from the runs' outputs at the end; --compose-only redraws it. --records DIR keeps a small
+record of each finished run there, and a recorded run is not run again (docs/ablation.md).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import fcntl
 import functools
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -245,6 +247,25 @@ def pending(runs, out: str, resume: bool = True):
     return todo
 
 
+def sync_records(runs, out: str, records: str, extra=()):
+    """--records DIR: a finished run leaves its record in DIR/NAME (metrics.write_record, and command.json: the
+    grid's flags it ran with), and a run whose record there has the same flags counts as finished: the record
+    is copied into OUT/NAME (an unfinished directory moved aside), so the grid runs only what no record holds
+    and composes from runs and records alike."""
+    for r in runs:
+        d, rec = os.path.join(out, r.name), os.path.join(records, r.name)
+        command = {"script": r.script, "args": r.args, "epochs": r.epochs, "extra": list(extra)}
+        recorded = metrics.load_json(os.path.join(rec, "command.json")) == command and is_finished(rec, r.epochs)
+        if is_finished(d, r.epochs) and not recorded:
+            metrics.write_record(d, rec)
+            with open(os.path.join(rec, "command.json"), "w") as f:
+                json.dump(command, f, indent=1)
+        elif recorded and not is_finished(d, r.epochs):
+            if os.path.exists(d):
+                os.replace(d, f"{d}.interrupted-{int(time.time())}")
+            shutil.copytree(rec, d)
+
+
 class Stop:
     """Ctrl-C / SIGTERM: no new run starts, and the signal is passed on once to every running run, which
     then stops at its next epoch boundary with a checkpoint. The runs sit in their own sessions, so a
@@ -323,26 +344,6 @@ def save(fig, path: str, dpi: int = 100):
     fig.savefig(path, dpi=dpi)
 
 
-def load_metrics(run_dir: str):
-    """A finished run's metrics.json, or None."""
-    try:
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
-
-
-def load_run(run_dir: str):
-    """(eval samples, metrics) of a finished run, or None."""
-    try:
-        with np.load(os.path.join(run_dir, "eval_samples.npz")) as f:
-            samples = {k: f[k] for k in f.files}
-    except (OSError, ValueError):
-        return None
-    m = load_metrics(run_dir)
-    return None if m is None else (samples, m)
-
-
 def compose_traces(runs, out: str, title: str, path: str):
     """A grid of x-y traces laid out like the paper's figure: one panel per (row, column)."""
     rows, cols = list(dict.fromkeys(r.row for r in runs)), list(dict.fromkeys(r.col for r in runs))
@@ -352,7 +353,7 @@ def compose_traces(runs, out: str, title: str, path: str):
     for r in runs:
         ax = axes[rows.index(r.row), cols.index(r.col)]
         ax.set_axis_on()
-        loaded = load_run(os.path.join(out, r.name))
+        loaded = metrics.load_run(os.path.join(out, r.name))
         if loaded is None or "traces" not in loaded[0]:
             ax.text(0.5, 0.5, "not run", ha="center", va="center", transform=ax.transAxes)
             ax.set(xticks=[], yticks=[])
@@ -378,17 +379,6 @@ def n_seeds(n: int) -> str:
     return f"{n} seed" + ("s" if n != 1 else "")  # a legend's count: '1 seed', '2 seeds'
 
 
-def load_curve(run_dir: str) -> list[dict]:
-    """The evaluations of a run (curve.jsonl, one line per evaluation), in epoch order."""
-    try:
-        with open(os.path.join(run_dir, "curve.jsonl")) as f:
-            points = [json.loads(line) for line in f if line.strip()]
-    except (OSError, ValueError):
-        return []
-    last = {p["epoch"]: p for p in points}  # a resumed run may repeat an epoch: keep its last evaluation
-    return [last[e] for e in sorted(last)]
-
-
 def compose_curves(runs, out: str, path: str):
     """Learning curves: the low-bias I(Z;S_T) of every method against env steps and against training
     wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted."""
@@ -396,7 +386,7 @@ def compose_curves(runs, out: str, path: str):
     label = {r.group: r.col or r.group for r in runs}  # the column names: DIAYN-L on a linearizer
     drawn, table = False, {}
     for i, method in enumerate(dict.fromkeys(r.group for r in runs)):
-        curves = [c for c in (load_curve(os.path.join(out, r.name)) for r in runs if r.group == method) if c]
+        curves = [c for c in (metrics.load_curve(os.path.join(out, r.name)) for r in runs if r.group == method) if c]
         n = min((len(c) for c in curves), default=0)
         if n == 0:
             continue
@@ -439,7 +429,7 @@ def compose_curves(runs, out: str, path: str):
 def compose_compare(runs, out: str, path_prefix: str):
     """Appendix I.6: metrics with ranges pooled over all runs, the appendix F bin sweep, and a table of
     mean and standard deviation over seeds per method (chance levels included)."""
-    own = {r.name: m for r in runs if (m := load_run(os.path.join(out, r.name)))}  # each run's own metrics.json
+    own = {r.name: m for r in runs if (m := metrics.load_run(os.path.join(out, r.name)))}  # each run's own metrics.json
     done = [r for r in runs if r.name in own]
     if not done:
         return None
@@ -479,7 +469,7 @@ def compose_returns(runs, out: str, path: str):
 
     first = {}
     for r in runs:
-        loaded = load_run(os.path.join(out, r.name))
+        loaded = metrics.load_run(os.path.join(out, r.name))
         if r.col not in first and loaded is not None and "external_return" in loaded[0]:
             first[r.col] = (r.name, loaded[0])
     if not first:
@@ -509,7 +499,7 @@ def compose_coverage(runs, out: str, path: str):
     data = {g: [] for g in groups}
     random = []
     for r in runs:
-        m = load_metrics(os.path.join(out, r.name))
+        m = metrics.load_metrics(os.path.join(out, r.name))
         if m is not None:
             data[r.group].append(m["coverage"])
             random.append(m["coverage_random"])
@@ -532,7 +522,7 @@ def compose_downstream(runs, out: str, path: str):
     for ax, task in zip(axes[0], tasks):
         for i, col in enumerate(dict.fromkeys(r.col for r in runs if r.row == task)):
             mine = [r for r in runs if r.row == task and r.col == col]
-            curves = [c for c in (load_curve(os.path.join(out, r.name)) for r in mine) if c]
+            curves = [c for c in (metrics.load_curve(os.path.join(out, r.name)) for r in mine) if c]
             n = min((len(c) for c in curves), default=0)
             if n:
                 drawn = True
@@ -540,7 +530,7 @@ def compose_downstream(runs, out: str, path: str):
                 y = np.array([[p["return"] for p in c[:n]] for c in curves])
                 ax.plot(x, y.mean(0), "-", color=f"C{i % 10}", label=f"{col} ({n_seeds(len(curves))})")
                 ax.fill_between(x, y.min(0), y.max(0), color=f"C{i % 10}", alpha=0.2)
-            done = [m for m in (load_metrics(os.path.join(out, r.name)) for r in mine) if m is not None]
+            done = [m for m in (metrics.load_metrics(os.path.join(out, r.name)) for r in mine) if m is not None]
             if done:
                 ret = np.array([d["smoothed_return"] for d in done])
                 dist = np.array([d["smoothed_final_distance"] for d in done])
@@ -624,6 +614,8 @@ def main(argv=None):
     p.add_argument("--workers", type=int, default=2, help="runs side by side on the local cores")
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--extra", default="", help="more flags for every run, e.g. \"--eval-trajectories 200\"")
+    p.add_argument("--records", default=None, metavar="DIR",
+                   help="keep each finished run's record in DIR/NAME and count recorded runs as finished")
     p.add_argument("--compose-only", action="store_true", help="only redraw the figure from finished runs")
     p.add_argument("--dry-run", action="store_true", help="print the commands and exit")
     a = p.parse_args(argv)
@@ -667,6 +659,8 @@ def main(argv=None):
     held, holder = lock(out)
     if held is None:
         fail(f"another ablation.py (pid {holder}) is running on {out}; wait for it to finish or pick another --out")
+    if a.records:
+        sync_records(runs, out, a.records, a.extra.split())
     if not a.compose_only:
         todo = pending(runs, out)
         resumed = sum(r.resume for r in todo)
@@ -683,6 +677,8 @@ def main(argv=None):
             print(f"ablation.py: stopped by {signal.Signals(STOP.signum).name}; run the same command again to "
                   "resume", file=sys.stderr)
             sys.exit(128 + STOP.signum)
+        if a.records:
+            sync_records(runs, out, a.records, a.extra.split())
         failed = [r.name for r in runs if not is_finished(os.path.join(out, r.name), r.epochs)]
         if failed:
             print(f"ablation.py: {len(failed)} runs did not finish: {', '.join(failed)}", file=sys.stderr)

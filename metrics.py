@@ -177,6 +177,65 @@ def skill_colors(z: np.ndarray) -> np.ndarray:
     return hsv_to_rgb(np.stack([hue, sat, np.full_like(hue, 0.85)], 1))
 
 
+def load_json(path: str):
+    """A JSON file's content, or None (no file, or an unreadable one)."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def load_metrics(run_dir: str):
+    """A finished run's metrics.json, or None."""
+    return load_json(os.path.join(run_dir, "metrics.json"))
+
+
+def load_run(run_dir: str):
+    """(eval samples, metrics) of a finished run (or of its record), or None."""
+    try:
+        with np.load(os.path.join(run_dir, "eval_samples.npz")) as f:
+            samples = {k: f[k] for k in f.files}
+    except (OSError, ValueError):
+        return None
+    m = load_metrics(run_dir)
+    return None if m is None else (samples, m)
+
+
+def load_curve(run_dir: str) -> list[dict]:
+    """The evaluations of a run (curve.jsonl, one line per evaluation), in epoch order."""
+    try:
+        with open(os.path.join(run_dir, "curve.jsonl")) as f:
+            points = [json.loads(line) for line in f if line.strip()]
+    except (OSError, ValueError):
+        return []
+    last = {p["epoch"]: p for p in points}  # a resumed run may repeat an epoch: keep its last evaluation
+    return [last[e] for e in sorted(last)]
+
+
+RECORD_SAMPLES = ("z", "s", "z_fixed", "traces", "s_low_range", "external_return")  # what a record keeps
+
+
+def write_record(run_dir: str, record_dir: str):
+    """A finished run's record: the small part of what `evaluate_skills` leaves, tens of KB that a repo can
+    hold, from which the grids' figures compose (args.json, metrics.json, curve.jsonl, and eval_samples.npz
+    with the prior skills' z, S_T and external returns and the fixed skills' traces, in float32; not the
+    low-bias samples, which metrics.json summarizes). Written to a temporary folder, then renamed."""
+    import shutil
+
+    tmp = f"{record_dir}.tmp{os.getpid()}"
+    os.makedirs(tmp)
+    for name in ("args.json", "metrics.json", "curve.jsonl"):
+        if os.path.exists(os.path.join(run_dir, name)):
+            shutil.copyfile(os.path.join(run_dir, name), os.path.join(tmp, name))
+    samples, _ = load_run(run_dir)
+    np.savez_compressed(os.path.join(tmp, "eval_samples.npz"), **{
+        k: (v.astype(np.float32) if v.dtype.kind == "f" else v) for k, v in samples.items() if k in RECORD_SAMPLES})
+    if os.path.exists(record_dir):
+        shutil.rmtree(record_dir)
+    os.replace(tmp, record_dir)
+
+
 def metrics_epoch(run_dir: str):
     """The epoch of the run's last metrics.json, or None (no file yet, or an unreadable one)."""
     try:

@@ -233,3 +233,40 @@ def test_downstream_grid_runs_only_the_tasks_asked_for(tmp_path):
     assert "left out 10 runs whose skills are missing" in proc.stdout
     commands = proc.stdout.splitlines()[1:]
     assert [c.split()[3] for c in commands] == ["CheetahGoal", "CheetahGoal"]  # the goal-space runs, seeds 1, 2
+
+
+def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tmp_path, monkeypatch):
+    """Issue 32: --records DIR keeps each finished run's small record (tens of KB: no checkpoint, no TensorBoard,
+    no low-bias samples); another checkout that has the records and not the runs composes the same figure
+    without running anything, and a cell whose record is missing (or was made with other flags) is the only
+    one left to run."""
+    monkeypatch.setattr(ablation.STOP, "install", lambda: None)
+    runs = ablation.ibol_grid((1,), epochs=7)
+    first, records = tmp_path / "machine1", tmp_path / "records"
+    for i, r in enumerate(runs):
+        fake_run(first / r.name, epoch=7, seed=i)
+        fake_curve(first / r.name, [(7, 1.0)], seed=i)
+        (first / r.name / "checkpoint.pt").write_bytes(b"x" * 100_000)  # never part of a record
+    grid = ["ibol", "--epochs", "7", "--records", str(records)]
+    ablation.main([*grid, "--out", str(first), "--compose-only"])
+    for r in runs:
+        assert sorted(os.listdir(records / r.name)) == ["command.json", "curve.jsonl", "eval_samples.npz",
+                                                        "metrics.json"]
+        assert sum(f.stat().st_size for f in (records / r.name).iterdir()) < 20_000
+    with np.load(records / runs[0].name / "eval_samples.npz") as f:
+        assert "z_low" not in f.files and f["traces"].dtype == np.float32
+    fresh = tmp_path / "machine2"  # a fresh clone: the records, no runs
+    assert ablation.main([*grid, "--out", str(fresh)]) == runs  # nothing to run: 12 from records
+    assert (fresh / "ibol_traces.png").stat().st_size > 10_000
+    for r in runs:
+        np.testing.assert_allclose(np.load(fresh / r.name / "eval_samples.npz")["traces"],
+                                   np.load(first / r.name / "eval_samples.npz")["traces"], rtol=1e-6)
+    missing, changed = runs[3].name, runs[5].name
+    import shutil
+
+    shutil.rmtree(records / missing)
+    command = json.loads((records / changed / "command.json").read_text())
+    (records / changed / "command.json").write_text(json.dumps({**command, "extra": ["--lr", "1e-3"]}))
+    third = tmp_path / "machine3"
+    ablation.sync_records(runs, str(third), str(records))
+    assert sorted(r.name for r in ablation.pending(runs, str(third))) == sorted([missing, changed])
