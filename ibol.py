@@ -165,11 +165,7 @@ fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr,
 
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
-    if args.env not in PRESETS:
-        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
+    runs.apply_presets(args, "ibol.py", PRESETS, PAPER)  # the fields left at None
     runs.check_args(args, "ibol.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
                                              "num_u_samples", "num_z_samples", "threads", "eval_every",
                                              "checkpoint_every", "workers", "eval_trajectories"),
@@ -247,6 +243,12 @@ def beta_log_prob(ab: torch.Tensor, suff_x: torch.Tensor) -> torch.Tensor:
 
 def split_ab(ab: torch.Tensor):
     return ab.chunk(2, -1)
+
+
+def sample_beta(ab: torch.Tensor) -> torch.Tensor:
+    """x ~ Beta(alpha, beta) per action dim (ab packed as in `beta_log_prob`), drawn as torch.distributions.Beta
+    draws it, the first coordinate of a Dirichlet: the same numbers, without its objects at every step."""
+    return torch._sample_dirichlet(torch.stack(split_ab(ab), -1)).select(-1, 0)
 
 
 class BetaPolicy(nn.Module):
@@ -490,7 +492,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
             ab = ab.squeeze(1)
         else:
             ab = nets["pi_s"](s, u)
-        x = torch.distributions.Beta(*split_ab(ab), validate_args=False).sample().clamp(BETA_EPS, 1 - BETA_EPS)
+        x = sample_beta(ab).clamp(BETA_EPS, 1 - BETA_EPS)
         raw.append(torch.from_numpy(env.step(to_action(x, low, high))).to(device))
         s = norm(raw[-1])
         states.append(s)
@@ -525,10 +527,9 @@ def evaluate(args: Args, env, nets: dict, low, high, run_dir: str, epoch: int, *
     @torch.no_grad()
     def act(s, z):  # numpy states and skills -> env actions
         s, z = nets["obs_norm"](torch.from_numpy(s).to(low.device)), torch.from_numpy(z).to(low.device)
-        if not args.eval_sample:
-            return to_action(nets["pi_z"].mode(s, z), low, high)
-        x = torch.distributions.Beta(*split_ab(nets["pi_z"](s, z)), validate_args=False).sample()
-        return to_action(x.clamp(BETA_EPS, 1 - BETA_EPS), low, high)
+        if args.eval_sample:
+            return to_action(sample_beta(nets["pi_z"](s, z)).clamp(BETA_EPS, 1 - BETA_EPS), low, high)
+        return to_action(nets["pi_z"].mode(s, z), low, high)
 
     with torch.random.fork_rng():  # evaluation never perturbs the training random stream
         torch.manual_seed(args.seed + 10_000)

@@ -11,8 +11,8 @@ It holds only what two or more scripts share; nothing here knows IBOL or an env.
   only --epochs changes);
 - logging: `summary_writer` (TensorBoard with the hyperparameter table), `Clock` (training seconds,
   evaluations excluded);
-- bad input: `check_args` (non-finite floats, counts below 1, an unknown or missing device), one line
-  and exit 2;
+- presets and bad input: `apply_presets` (the env presets and --paper), `check_args` (non-finite floats,
+  counts below 1, an unknown or missing device), one line and exit 2;
 - --device and --bf16: `torch_device`, `autocast`;
 - stopping: `RunControl` (Ctrl-C and SIGTERM stop at an epoch boundary with a checkpoint, a non-finite
   loss or weight stops the run, a dead env worker ends it with the resume line);
@@ -37,6 +37,16 @@ def fail(script: str, msg: str, status: int = 2):
     """A clear one-line error and exit status 2 (bad input), instead of a traceback."""
     print(f"{script}: error: {msg}", file=sys.stderr)
     sys.exit(status)
+
+
+def apply_presets(args, script: str, presets: dict, paper: dict):
+    """Every field left at None takes its env preset (the small default), or --paper's value where --paper
+    gives one; an env the presets do not know is one line and exit 2."""
+    if args.env not in presets:
+        fail(script, f"unknown env {args.env!r}; known: {', '.join(presets)}")
+    for k, v in {**presets[args.env], **(paper[args.env] if args.paper else {})}.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
 
 
 def check_args(args, script: str, counts=(), non_negative=()):

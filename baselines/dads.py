@@ -155,11 +155,7 @@ fail = functools.partial(runs.fail, "dads.py")  # fail(msg): one line on stderr,
 
 
 def resolve_args(args: Args) -> Args:
-    if args.env not in PRESETS:
-        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
+    runs.apply_presets(args, "dads.py", PRESETS, PAPER)  # the fields left at None
     runs.check_args(args, "dads.py", counts=("epochs", "num_trajectories", "grad_steps", "dynamics_steps",
                                              "num_prior_samples", "components", "batch_size", "buffer_size", "hidden",
                                              "dim_z", "threads", "eval_every", "eval_trajectories", "checkpoint_every",

@@ -147,11 +147,7 @@ fail = functools.partial(runs.fail, "valor.py")  # fail(msg): one line on stderr
 
 
 def resolve_args(args: Args) -> Args:
-    if args.env not in PRESETS:
-        fail(f"unknown env {args.env!r}; known: {', '.join(PRESETS)}")
-    for k, v in {**PRESETS[args.env], **(PAPER[args.env] if args.paper else {})}.items():
-        if getattr(args, k) is None:
-            setattr(args, k, v)
+    runs.apply_presets(args, "valor.py", PRESETS, PAPER)  # the fields left at None
     runs.check_args(args, "valor.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
                                               "decoder_stride", "threads", "eval_every", "eval_trajectories",
                                               "checkpoint_every", "workers"))  # and finite floats, a usable device

@@ -43,6 +43,16 @@ def policy_depending_on_u1(seed=0):
     return pi
 
 
+def test_sample_beta_draws_the_numbers_of_torch_beta():
+    """ibol.sample_beta (the rollout's draw, without distribution objects) gives torch.distributions.Beta's
+    samples bit for bit from the same generator state, so the runs are unchanged (issue 32)."""
+    ab = torch.rand(64, 6, generator=torch.Generator().manual_seed(0)) * 5 + 1.05
+    torch.manual_seed(7)
+    expected = torch.distributions.Beta(*ibol.split_ab(ab), validate_args=False).sample()
+    torch.manual_seed(7)
+    assert torch.equal(ibol.sample_beta(ab), expected) and expected.shape == (64, 3)
+
+
 def test_marginal_equals_conditional_when_pi_s_ignores_u():
     pi = policy_depending_on_u1()
     with torch.no_grad():
