@@ -374,12 +374,20 @@ def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, titl
 # ----------------------------------------------------------------------------------------------------
 # CLI: compare runs
 def _load_samples(run_dir: str) -> dict:
+    """The samples the CLI pools. A record (`write_record`) keeps no low-bias samples: without fixed ranges
+    (MuJoCo) they are the prior samples themselves, and a PointEnv record cannot give them."""
     path = os.path.join(run_dir, "eval_samples.npz")
     try:
         with np.load(path) as f:
-            return {k: f[k] for k in ("z", "s", "z_low", "s_low", "s_low_range")}
+            out = {k: f[k] for k in ("z", "s", "s_low_range")}
+            if "z_low" in f.files:
+                return {**out, "z_low": f["z_low"], "s_low": f["s_low"]}
     except (OSError, KeyError, ValueError) as e:
         raise SystemExit(f"metrics.py: error: cannot read {path}: {e}") from None
+    if (load_metrics(run_dir) or {}).get("low_bias_ranges") == "fixed":
+        raise SystemExit(f"metrics.py: error: {run_dir} is a record of a run with fixed ranges (PointEnv): its "
+                         "low-bias samples are only in the run directory")
+    return {**out, "z_low": out["z"], "s_low": out["s"]}
 
 
 def method_and_seed(name: str) -> tuple[str, int | None]:

@@ -179,6 +179,25 @@ def test_the_bin_sweep_of_two_methods_on_two_seeds_colours_by_method(tmp_path):
     assert (tmp_path / "fig.png").stat().st_size > 10_000
 
 
+def test_the_cli_pools_a_mujoco_record_as_its_run_and_refuses_a_pointenv_record(tmp_path):
+    """A record (metrics.write_record) keeps no low-bias samples: on MuJoCo (min-max ranges) they are the prior
+    samples themselves, so the CLI gives the run's own figures; a PointEnv record is one clear line."""
+    import json
+
+    fake_run(tmp_path / "run", 0.5, 0)
+    z, s = (np.load(tmp_path / "run" / "eval_samples.npz")[k] for k in ("z", "s"))
+    np.savez(tmp_path / "run" / "eval_samples.npz", z=z, s=s, z_low=z, s_low=s, s_low_range=M.minmax_range(s),
+             traces=np.zeros((3, 5, 2)), z_fixed=np.zeros((3, 2)))
+    for ranges in ("min-max of S_T", "fixed"):
+        (tmp_path / "run" / "metrics.json").write_text(json.dumps({"epoch": 1, "low_bias_ranges": ranges}))
+        M.write_record(str(tmp_path / "run"), str(tmp_path / ranges))
+    assert "z_low" not in np.load(tmp_path / "min-max of S_T" / "eval_samples.npz").files
+    full, record = M._load_samples(str(tmp_path / "run")), M._load_samples(str(tmp_path / "min-max of S_T"))
+    assert all(np.allclose(full[k], record[k], rtol=1e-6) for k in full)
+    with pytest.raises(SystemExit, match="fixed ranges"):
+        M._load_samples(str(tmp_path / "fixed"))
+
+
 def test_cli_missing_samples_is_a_clear_error(tmp_path):
     proc = run("metrics.py", "nowhere", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
