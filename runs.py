@@ -65,7 +65,7 @@ def check_args(args, script: str, counts=(), non_negative=()):
         fail(script, str(e))
 
 
-def new_run_dir(args, *name: str) -> str:
+def new_run_dir(args, *name) -> str:
     """The run directory of a new run, made with its args.json: --run-dir, or
     runs/{name[0]}__{name[1]}__...__{unix time}. ValueError (one line) if it exists: a run never
     overwrites another."""
