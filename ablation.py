@@ -231,7 +231,7 @@ def checkpoint_epoch(run_dir: str):
         return None
 
 
-def pending(runs, out: str, resume: bool = True):
+def pending(runs, out: str):
     """The runs still to do. An interrupted run whose checkpoint is before its last epoch resumes from it;
     other unfinished directories are moved aside (never deleted, never overwritten)."""
     todo = []
@@ -239,7 +239,7 @@ def pending(runs, out: str, resume: bool = True):
         d = os.path.join(out, r.name)
         if is_finished(d, r.epochs):
             continue
-        epoch = checkpoint_epoch(d) if resume and os.path.isdir(d) else None
+        epoch = checkpoint_epoch(d) if os.path.isdir(d) else None
         r.resume = epoch is not None and epoch < r.epochs
         if os.path.exists(d) and not r.resume:
             os.replace(d, f"{d}.interrupted-{int(time.time())}")
