@@ -238,11 +238,8 @@ def write_record(run_dir: str, record_dir: str):
 
 def metrics_epoch(run_dir: str):
     """The epoch of the run's last metrics.json, or None (no file yet, or an unreadable one)."""
-    try:
-        with open(os.path.join(run_dir, "metrics.json")) as f:
-            return json.load(f).get("epoch")
-    except (OSError, ValueError, AttributeError):
-        return None
+    m = load_metrics(run_dir)
+    return m.get("epoch") if isinstance(m, dict) else None
 
 
 def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str, title: str, **info) -> dict:
