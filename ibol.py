@@ -109,12 +109,19 @@ class Args:
     encoder_init_std: float = 0.1
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
-    """scale of the initial weights of the encoder mean's last layer ([code] te_w_scale)"""
-    obs_norm: Optional[Literal["random", "ema", "none"]] = None
+    """scale of the initial weights of one layer of the encoder mean's MLP ([code] te_w_scale)"""
+    encoder_scale_layer: Literal["hidden", "output"] = "output"
+    """the layer --encoder-mean-scale multiplies: hidden = the last hidden Linear, the one [code]
+    get_last_linear_layers()['mean'] resolves to; output = the output Linear"""
+    obs_norm: Optional[Literal["random", "ema", "ema-step", "none"]] = None
     """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (the
-    PointEnv default), ema = exponential moving average while training (the default on the linearizer)"""
+    PointEnv default), ema = an exponential moving average updated once an epoch over the batch (the small
+    MuJoCo default), ema-step = [code] NormalizedEnvEx: each state updates its worker's average, then is
+    normalized by it (the --paper default on MuJoCo)"""
     ema_rate: float = 0.001
-    """per-observation rate of the ema normalizer ([code] 0.001)"""
+    """per-observation rate of the ema normalizers ([code] 0.001)"""
+    norm_workers: int = 8
+    """ema-step: sets of statistics, one per sampling worker of the authors' code ([code] --n_parallel 8)"""
     encode_final_state: bool = True
     """feed s_T to the encoder (appendix B: s_0:T); False feeds s_0..s_{T-1} as the authors' code does"""
     eval_every: int = 1000
@@ -150,12 +157,13 @@ PRESETS = {
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors")
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors", obs_norm="ema-step")
        for name in ("Ant", "HalfCheetah")},
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors")
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors", obs_norm="ema-step")
        for name in ("Hopper", "Humanoid")},
 }
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
+LOG_MIN_STD = math.log(1e-6)  # [code] garage's Gaussian modules: min_std 1e-6 on the encoder's std
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -168,12 +176,12 @@ def resolve_args(args: Args) -> Args:
     runs.apply_presets(args, "ibol.py", PRESETS, PAPER)  # the fields left at None
     runs.check_args(args, "ibol.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
                                              "num_u_samples", "num_z_samples", "threads", "eval_every",
-                                             "checkpoint_every", "workers", "eval_trajectories"),
+                                             "checkpoint_every", "workers", "eval_trajectories", "norm_workers"),
                     non_negative=("beta", "lam", "alpha_s"))  # and finite floats, a device this machine has
     if args.capture_video and args.env == "PointEnv":
         fail("--capture-video renders MuJoCo; PointEnv has no renderer (its traces are in traces.png)")
     if args.obs_norm == "random" and args.env != "PointEnv":
-        fail("--obs-norm random is for PointEnv; on the linearized MuJoCo envs use ema (appendix I.4) or none")
+        fail("--obs-norm random is for PointEnv; the linearized MuJoCo envs take ema, ema-step (appendix I.4) or none")
     if not (args.lr > 0 and args.encoder_init_std > 0):
         fail("--lr and --encoder-init-std must be > 0")
     return args
@@ -198,12 +206,16 @@ def xavier_heads_(layer: nn.Linear, n_heads: int):
 
 
 class ObsNormalizer(nn.Module):
-    """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint."""
+    """(s - mean) / std with the statistics kept as buffers, so they travel in the checkpoint; with `workers`
+    (--obs-norm ema-step) also a mean and variance per sampling worker, whose average is (mean, std)."""
 
-    def __init__(self, mean: torch.Tensor, std: torch.Tensor):
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor, workers: int = 0):
         super().__init__()
         self.register_buffer("mean", mean.float())
         self.register_buffer("std", std.float())
+        if workers:
+            self.register_buffer("worker_mean", mean.float().repeat(workers, 1))  # (W, obs)
+            self.register_buffer("worker_var", std.float().pow(2).repeat(workers, 1))
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
         return (s - self.mean) / self.std
@@ -217,6 +229,22 @@ class ObsNormalizer(nn.Module):
         var = (1 - w) * self.std.pow(2) + w * x.var(0, unbiased=False) + w * (1 - w) * delta.pow(2)
         self.mean += w * delta
         self.std.copy_(var.sqrt().clamp_min(1e-6))
+
+    @torch.no_grad()
+    def step(self, raw: torch.Tensor, rate: float, live: torch.Tensor) -> torch.Tensor:
+        """[code] NormalizedEnvEx, per sampling worker: each state updates its worker's EMA, then is normalized by
+        it. raw (N, obs), trajectory n sampled by worker n % W; the live rows (N,) update -> normalized (N, obs)."""
+        w, out = len(self.worker_mean), torch.empty_like(raw)
+        for i in range(0, len(raw), w):  # the (i / W)-th trajectory of each worker, worker by worker at once
+            x, keep = raw[i:i + w], live[i:i + w, None] > 0
+            mean, var = self.worker_mean[:len(x)], self.worker_var[:len(x)]
+            delta = x - mean
+            mean.copy_(torch.where(keep, mean + rate * delta, mean))
+            var.copy_(torch.where(keep, (1 - rate) * (var + rate * delta.pow(2)), var))
+            out[i:i + w] = (x - mean) / (var.sqrt() + 1e-8)
+        self.mean.copy_(self.worker_mean.mean(0))  # [code] the other samplers (evaluation) take the workers'
+        self.std.copy_(self.worker_var.mean(0).sqrt() + 1e-8)  # mean of means and of variances
+        return out
 
 
 def beta_suff_stats(x: torch.Tensor) -> torch.Tensor:
@@ -307,7 +335,7 @@ class TrajectoryEncoder(nn.Module):
     and (separately) to the log-std of a diagonal Gaussian (appendix I.3)."""
 
     def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float,
-                 init: str = "authors"):
+                 init: str = "authors", scale_layer: str = "hidden"):
         super().__init__()
         self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)  # PyTorch's init
 
@@ -318,8 +346,8 @@ class TrajectoryEncoder(nn.Module):
             return nn.Sequential(layers[0], nn.ReLU(), layers[1], nn.ReLU(), layers[2])
 
         self.mean, self.log_std = mlp(), mlp()
-        with torch.no_grad():
-            self.mean[-1].weight.mul_(mean_scale)  # [code] te_w_scale, x10 on the (Xavier) init
+        with torch.no_grad():  # [code] te_w_scale: x10 on get_last_linear_layers()['mean'], the last hidden Linear
+            self.mean[-1 if scale_layer == "output" else 2].weight.mul_(mean_scale)
             self.log_std[-1].bias.fill_(math.log(init_std))  # [code] te_init_std
 
     def forward(self, states: torch.Tensor, lengths: Optional[torch.Tensor] = None):
@@ -335,7 +363,7 @@ class TrajectoryEncoder(nn.Module):
                                                            enforce_sorted=False)
                 h = nn.utils.rnn.pad_packed_sequence(self.lstm(packed)[0], batch_first=True)[0]  # 0 past the end
                 h = h.sum(1) / lengths.unsqueeze(1).to(h.dtype)  # (N, 2 * hidden)
-        return self.mean(h).float(), self.log_std(h).float().exp()
+        return self.mean(h).float(), self.log_std(h).float().clamp_min(LOG_MIN_STD).exp()
 
 
 def make_nets(args: Args, env) -> dict:
@@ -348,8 +376,8 @@ def make_nets(args: Args, env) -> dict:
                  else BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden, args.init)),
         "pi_z": BetaPolicy(obs_dim, args.dim_z, act_dim, args.hidden, args.init),
         "encoder": TrajectoryEncoder(obs_dim, args.dim_z, args.hidden, args.encoder_init_std,
-                                     args.encoder_mean_scale, args.init),
-        "obs_norm": ObsNormalizer(*stats),
+                                     args.encoder_mean_scale, args.init, args.encoder_scale_layer),
+        "obs_norm": ObsNormalizer(*stats, args.norm_workers if args.obs_norm == "ema-step" else 0),
     }
 
 
@@ -480,9 +508,10 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
     n, horizon, norm = args.num_trajectories, env.horizon, nets["obs_norm"]
     device = low.device  # --device: the networks' (the env's arrays go there and the goals come back)
     raw = [torch.from_numpy(env.reset(n)).to(device)]
-    s = norm(raw[0])  # networks see normalized states
-    states, xs, alive = [s], [], []
+    step_norm = args.obs_norm == "ema-step"  # [code] each state normalized after its own update
     live = torch.ones(n, device=device)
+    s = norm.step(raw[0], args.ema_rate, live) if step_norm else norm(raw[0])  # networks see normalized states
+    states, xs, alive = [s], [], []
     u = None if args.no_u else torch.randn(n, args.dim_z, device=device)  # one u per trajectory
     lstm_state = None
     for _ in range(horizon):
@@ -494,7 +523,7 @@ def collect(args: Args, env, nets: dict, low, high) -> dict:
             ab = nets["pi_s"](s, u)
         x = sample_beta(ab).clamp(BETA_EPS, 1 - BETA_EPS)
         raw.append(torch.from_numpy(env.step(to_action(x, low, high))).to(device))
-        s = norm(raw[-1])
+        s = norm.step(raw[-1], args.ema_rate, live) if step_norm else norm(raw[-1])
         states.append(s)
         xs.append(x)
         live = live * torch.as_tensor(~env.done, dtype=torch.float32, device=device)  # 0 from the step after the end on
@@ -579,9 +608,10 @@ def main(args: Args):
     if export_only and not args.resume:
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if args.resume:  # the saved args, with --epochs as the only change
-        try:  # checkpoints from before --init and --marginal-u continue as they were trained
+        try:  # checkpoints from before --init, --marginal-u, --encoder-scale-layer continue as trained
             ckpt, args = runs.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
-                                          defaults={"init": "torch", "marginal_u": "shared"})
+                                          defaults={"init": "torch", "marginal_u": "shared",
+                                                    "encoder_scale_layer": "output"})
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
         run_dir = os.path.dirname(os.path.abspath(args_path))
