@@ -335,7 +335,7 @@ class TrajectoryEncoder(nn.Module):
     and (separately) to the log-std of a diagonal Gaussian (appendix I.3)."""
 
     def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float,
-                 init: str = "authors", scale_layer: str = "hidden"):
+                 init: str = "authors", scale_layer: str = "output"):
         super().__init__()
         self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)  # PyTorch's init
 

@@ -119,6 +119,35 @@ def test_authors_init_is_xavier_uniform_with_zero_biases():
     assert old.fc2.weight.abs().max() <= 1 / math.sqrt(hidden) and old.fc2.bias.abs().sum() > 0
 
 
+def test_encoder_scale_layer_is_the_authors_last_hidden_linear():
+    """--encoder-scale-layer hidden multiplies the last hidden Linear of the mean MLP (the layer the authors'
+    get_last_linear_layers()['mean'] returns), output the output Linear; nothing else changes."""
+    def build(scale, layer):
+        torch.manual_seed(0)
+        return ibol.TrajectoryEncoder(3, 2, 16, 0.1, scale, "authors", layer)
+    plain, hidden, output = build(1.0, "hidden"), build(10.0, "hidden"), build(10.0, "output")
+    assert torch.equal(hidden.mean[2].weight, 10 * plain.mean[2].weight)
+    assert torch.equal(output.mean[4].weight, 10 * plain.mean[4].weight)
+    for enc, untouched in ((hidden, 4), (output, 2)):
+        assert torch.equal(enc.mean[untouched].weight, plain.mean[untouched].weight)
+        assert all(torch.equal(a, b) for a, b in zip(enc.log_std.parameters(), plain.log_std.parameters()))
+
+
+def test_encoder_std_floor():
+    """[code] garage's min_std: the log-std is clamped at log 1e-6, so below it the std is 1e-6 and its
+    gradient 0; above it nothing changes."""
+    enc = ibol.TrajectoryEncoder(2, 2, 8, 0.1, 10.0)
+    states = torch.randn(3, 5, 2)
+    _, std = enc(states)
+    assert torch.all(std > 1e-3)
+    with torch.no_grad():
+        enc.log_std[-1].bias.fill_(-30.0)
+    _, std = enc(states)
+    assert torch.all(std == torch.tensor(1e-6).log().exp())
+    std.sum().backward()
+    assert torch.all(enc.log_std[-1].bias.grad == 0)
+
+
 def test_losses_on_a_batch_have_the_paper_signs():
     """With beta = lam = 0 and a constant return, the pi_s loss is -mean(sum_t log pi_s) * R."""
     torch.manual_seed(0)
@@ -250,6 +279,31 @@ def test_ema_normalizer():
     torch.testing.assert_close(norm.mean, x.mean(0))
     torch.testing.assert_close(norm.std, x.std(0, unbiased=False))
     torch.testing.assert_close(norm(x).mean(0), torch.zeros(3), atol=1e-5, rtol=0)
+
+
+def test_ema_step_normalizer_is_the_authors_per_worker_update():
+    """--obs-norm ema-step against [code] NormalizedEnvEx written out in float64: per worker, for each of its
+    states in turn, delta = x - mean, mean += a delta, var = (1 - a)(var + a delta^2), then x is normalized
+    by (x - mean) / (sqrt(var) + 1e-8). Trajectory n is worker n % W's; a state after the end updates nothing."""
+    a, workers, n, steps = 0.3, 2, 3, 4
+    raw = torch.randn(steps, n, 2) * 3 + 1
+    live = torch.ones(steps, n)
+    live[2:, 1] = 0  # trajectory 1 ended after step 1
+    norm = ibol.ObsNormalizer(torch.zeros(2), torch.ones(2), workers)
+    out = torch.stack([norm.step(raw[t], a, live[t]) for t in range(steps)])
+    mean, var = np.zeros((workers, 2)), np.ones((workers, 2))
+    expected = np.zeros((steps, n, 2))
+    for t in range(steps):
+        for i in range(n):  # worker 0 takes trajectories 0 and 2, in that order; worker 1 trajectory 1
+            w, x = i % workers, raw[t, i].double().numpy()
+            if live[t, i]:
+                delta = x - mean[w]
+                mean[w] = mean[w] + a * delta
+                var[w] = (1 - a) * (var[w] + a * delta ** 2)
+            expected[t, i] = (x - mean[w]) / (np.sqrt(var[w]) + 1e-8)
+    torch.testing.assert_close(out.double(), torch.from_numpy(expected), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(norm.mean.double(), torch.from_numpy(mean.mean(0)), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(norm.std.double(), torch.from_numpy(np.sqrt(var.mean(0)) + 1e-8), rtol=1e-5, atol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -390,6 +444,7 @@ def test_presets_small_and_paper():
     assert (small.init, small.marginal_u) == ("torch", "pair")  # the small MuJoCo preset keeps PyTorch's init
     paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
     assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr, paper.init) == (10_000, 64, 512, 1e-4, "authors")
+    assert paper.obs_norm == "ema-step"  # [code] NormalizedEnvEx per sampling worker
     hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
     assert hopper.num_trajectories == 32
     point = ibol.resolve_args(ibol.Args(env="PointEnv", paper=True))

@@ -229,6 +229,14 @@ def test_ibol_on_the_tiny_linearizer(tiny_linearizer, tmp_path):
     (r / "skill_policy.pt2").unlink()
     run("ibol.py", "--resume", "r/checkpoint.pt", "--export-skills", cwd=tmp_path)
     assert (r / "skill_policy.pt2").read_bytes() == written
+    # --obs-norm ema-step (the authors' per-worker normalizer): its statistics travel in the checkpoint and resume
+    run("ibol.py", "--env", "Ant", "--linearizer", lin, "--epochs", "1", "--num-trajectories", "4", "--num-u-samples",
+        "8", "--num-z-samples", "2", "--eval-trajectories", "8", "--threads", "1", "--obs-norm", "ema-step",
+        "--norm-workers", "3", "--run-dir", "s", cwd=tmp_path)
+    run("ibol.py", "--resume", "s/checkpoint.pt", "--epochs", "2", cwd=tmp_path)
+    norm = torch.load(tmp_path / "s" / "checkpoint.pt", weights_only=True)["model"]["obs_norm"]
+    assert norm["worker_mean"].shape == (3, 29) and torch.allclose(norm["mean"], norm["worker_mean"].mean(0))
+    assert float(norm["worker_var"].min()) != 1.0
     proc = run("ibol.py", "--env", "HalfCheetah", "--linearizer", lin, "--epochs", "2", cwd=tmp_path, check=False)
     assert proc.returncode != 0 and "is a linearizer for 'Ant', not for 'HalfCheetah'" in proc.stderr
     assert "Traceback" not in proc.stderr
