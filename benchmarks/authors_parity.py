@@ -127,9 +127,10 @@ def ours_step(args, nets, batch, log_scale, draws=None):
         log_pi_s = ibol.beta_log_prob(nets["pi_s"](batch["obs"], batch["u"].unsqueeze(1)), batch["suff_x"])
         alive = batch.get("alive")
         per_traj = (log_pi_s.mean(1) if alive is None else (log_pi_s * alive).sum(1) / alive.sum(1)) + log_scale
-    terms = {"log pi_z": info["losses/log_pi_z"], "log pi_s(g|s,u)": per_traj.mean().item(),
-             "log pi_s(g|s), L-sample": info["losses/log_pi_s_marginal"], "KL(p(z|tau) || r(z))": info["losses/kl_z"],
-             "log p(u|tau)": info["losses/log_p_u"], "R(tau)": info["losses/return"],
+    terms = {"log pi_z": info["losses/log_pi_z"], "log pi_s(g \\| s, u)": per_traj.mean().item(),
+             "log pi_s(g \\| s), L-sample": info["losses/log_pi_s_marginal"],
+             "KL(p(z \\| tau) \\|\\| r(z))": info["losses/kl_z"],
+             "log p(u \\| tau)": info["losses/log_p_u"], "R(tau)": info["losses/return"],
              "loss: encoder and pi_z": info["losses/encoder_skill"], "loss: pi_s": info["losses/sampling_policy"]}
     marginal = batch["log_pi_s_marginal"] if alive is None else batch["log_pi_s_marginal"][alive > 0]
     grads = {k: [p.grad.detach().clone() if p.grad is not None else torch.zeros_like(p) for p in net.parameters()]
@@ -335,10 +336,10 @@ def authors_step(algo, data, eps: torch.Tensor, u_flat: np.ndarray):
     loss.backward()
     with torch.no_grad():
         sp = v["sp_action_log_prob_mean"].item()
-        terms = {"log pi_z": v["op_action_log_prob_mean"].item(), "log pi_s(g|s,u)": sp,
-                 "log pi_s(g|s), L-sample": v["sp_marginal_log_probs_over_xi_means"].mean().item(),
-                 "KL(p(z|tau) || r(z))": v["option_penalty_mean"].item(),
-                 "log p(u|tau)": v["te_option_log_prob_mean"].item(),
+        terms = {"log pi_z": v["op_action_log_prob_mean"].item(), "log pi_s(g \\| s, u)": sp,
+                 "log pi_s(g \\| s), L-sample": v["sp_marginal_log_probs_over_xi_means"].mean().item(),
+                 "KL(p(z \\| tau) \\|\\| r(z))": v["option_penalty_mean"].item(),
+                 "log p(u \\| tau)": v["te_option_log_prob_mean"].item(),
                  "R(tau)": v["funcs"]["pr_get_pseudo_episode_returns"]().mean().item(),
                  # their logged Loss adds alpha * log pi_s(g|s,u), a detached constant: taken out here
                  "loss: encoder and pi_z": loss.item() - algo.alpha * sp, "loss: pi_s": loss_sp.item()}
@@ -356,6 +357,10 @@ def diff(a, b) -> tuple:
     b = torch.cat([torch.as_tensor(x, dtype=torch.float64).reshape(-1) for x in (b if isinstance(b, list) else [b])])
     d = (a - b).abs().max().item()
     return d, d / max(b.abs().max().item(), 1e-30)
+
+
+def norm(x) -> float:
+    return math.sqrt(sum(float(t.double().pow(2).sum()) for t in (x if isinstance(x, list) else [x])))
 
 
 def parse(argv):
@@ -433,6 +438,8 @@ def main(argv=None) -> int:
 
     def note(name, a, b):
         d, r = diff(a, b)
+        a, b = ([t.detach().clone() for t in x] if isinstance(x, list) else x.clone() if torch.is_tensor(x) else x
+                for x in (a, b))  # the values at step 1 for the table (parameters change in place)
         old = rows.get(name, (0.0, 0.0, None, None))
         rows[name] = (max(old[0], d), max(old[1], r), old[2] if old[2] is not None else a,
                       old[3] if old[3] is not None else b)
@@ -452,7 +459,7 @@ def main(argv=None) -> int:
         their_terms, their_marginal = authors_step(algo, data, eps, u_flat)
         for k in ours_terms:
             note(k, ours_terms[k], their_terms[k])
-        note("log pi_s(g|s) per (s, g) pair", ours_marginal, their_marginal)
+        note("log pi_s(g \\| s) per (s, g) pair", ours_marginal, their_marginal)
         their_grads = to_ours({k: {name: (p.grad if p.grad is not None else torch.zeros_like(p))
                                    for name, p in m.named_parameters()} for k, m in theirs.items()}, obs_dim)
         for k in ("pi_s", "pi_z", "encoder"):
@@ -473,15 +480,14 @@ def main(argv=None) -> int:
           f"torch {torch.__version__}, {torch.backends.cpu.get_cpu_capability()}")
     print(f"| quantity | ours (step 1) | theirs (step 1) | max abs diff | max rel diff |\n|---|---|---|---|---|")
     worst = 0.0
-    for name, (d, r, a, b) in rows.items():
-        shown = (f"{float(a):.6g}", f"{float(b):.6g}") if not isinstance(a, (list, torch.Tensor)) or \
-            (isinstance(a, torch.Tensor) and a.numel() == 1) else ("", "")
+    for name, (d, r, a, b) in rows.items():  # a tensor or a network's tensors: their L2 norm at step 1
+        shown = [f"{x:.6g}" if isinstance(x, float) else f"norm {norm(x):.6g}" for x in (a, b)]
         print(f"| {name} | {shown[0]} | {shown[1]} | {d:.2e} | {r:.2e} |")
         worst = max(worst, r)
     passed = worst <= opts.tol
     verdict = (("caught" if not passed else "NOT caught") if opts.negative_control else
                ("all within" if passed else "some beyond"))
-    print(f"largest relative difference {worst:.2e}: {verdict} {opts.tol:g}")
+    print(f"\nlargest relative difference {worst:.2e}: {verdict} {opts.tol:g}")
     return int(passed if opts.negative_control else not passed)
 
 
