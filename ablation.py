@@ -156,14 +156,23 @@ INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "sh
                  "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}  # the code's
 
 
-def init_grid(seeds, epochs=None):
+# issue 31 on the shipped linearizer, at the small MuJoCo preset: where the x10 goes, and the authors' normalizer
+MUJOCO_INIT_VARIANTS = {"x10 on the output Linear, batch EMA": ["--encoder-scale-layer", "output"],
+                        "x10 on the last hidden Linear": ["--encoder-scale-layer", "hidden"],
+                        "x10 hidden, per-worker EMA": ["--encoder-scale-layer", "hidden", "--obs-norm", "ema-step"]}
+
+
+def init_grid(seeds, epochs=None, env="PointEnv", methods=None):
     """IBOL on PointEnv with PyTorch's and the authors' initialization, and the marginal's u shared or drawn
-    per (s, g) pair as the authors' code does: learning curves over seeds (600 epochs, evaluated every 100)."""
-    epochs = epochs or 600
-    every = str(max(epochs // 6, 1))
-    return [Run(f"ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
-                ["--env", "PointEnv", "--seed", str(seed), "--eval-every", every, *flags], epochs, group=name)
-            for seed in seeds for name, flags in INIT_VARIANTS.items()]
+    per (s, g) pair as the authors' code does: learning curves over seeds (600 epochs, evaluated every 100).
+    --env Ant or HalfCheetah: MUJOCO_INIT_VARIANTS at the small preset (1000 epochs, evaluated every 250)."""
+    mujoco = env != "PointEnv"
+    epochs = epochs or (1000 if mujoco else 600)
+    every = str(max(epochs // (4 if mujoco else 6), 1))
+    extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1"] if mujoco else []
+    return [Run(f"{env.lower() + '_' if mujoco else ''}ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
+                ["--env", env, *extra, "--seed", str(seed), "--eval-every", every, *flags], epochs, group=name)
+            for seed in seeds for name, flags in (MUJOCO_INIT_VARIANTS if mujoco else INIT_VARIANTS).items()]
 
 
 def coverage_grid(seeds, epochs=None, env="Ant"):
@@ -599,12 +608,12 @@ def main(argv=None):
                    help="seeds (default: 1; compare and init 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
                    help="epochs of every run (default: ibol 800, baselines the scripts' defaults, compare "
-                        f"{COMPARE_EPOCHS}, init 600, coverage 800)")
+                        f"{COMPARE_EPOCHS}, init 600 (1000 on MuJoCo), coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID, compare on MuJoCo "
                                                "runs/ablation/compare_ENV)")
     p.add_argument("--env", default="PointEnv",
-                   help=f"compare and xyo: PointEnv (compare's default), or {' or '.join(SHIPPED_LINEARIZERS)} on "
-                        "its shipped linearizer (xyo's default: Ant)")
+                   help=f"compare, xyo, init: PointEnv (compare's and init's default), or "
+                        f"{' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer (xyo's default: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
                    help=f"compare and xyo: a subset of {' '.join(METHODS)}")
     p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
@@ -635,12 +644,13 @@ def main(argv=None):
     if a.tasks and a.grid != "downstream":
         fail("--tasks is for the downstream grid")
     env = "Ant" if a.grid == "xyo" and a.env == "PointEnv" else a.env  # the x-y prior needs a MuJoCo env
-    if (env != "PointEnv" or a.methods) and a.grid not in ("compare", "xyo"):
-        fail("--env and --methods are for the compare and xyo grids")
+    if (env != "PointEnv" and a.grid not in ("compare", "xyo", "init")) or \
+            (a.methods and a.grid not in ("compare", "xyo")):
+        fail("--env is for the compare, xyo and init grids, --methods for compare and xyo")
     if a.methods == ["IBOL"] and a.grid == "xyo":
         fail("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     make, default_seeds = GRIDS[a.grid]
-    runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo")
+    runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo", "init")
             else make(a.seeds or default_seeds, a.epochs, skills_from=os.path.abspath(a.skills_from))
             if a.grid == "downstream" else make(a.seeds or default_seeds, a.epochs))
     if a.tasks:  # downstream: only these tasks' runs (the composed figure then has their panels only)
