@@ -110,9 +110,10 @@ class Args:
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
     """scale of the initial weights of one layer of the encoder mean's MLP ([code] te_w_scale)"""
-    encoder_scale_layer: Literal["hidden", "output"] = "output"
+    encoder_scale_layer: Optional[Literal["hidden", "output"]] = None
     """the layer --encoder-mean-scale multiplies: hidden = the last hidden Linear, the one [code]
-    get_last_linear_layers()['mean'] resolves to; output = the output Linear"""
+    get_last_linear_layers()['mean'] resolves to (the default with --init authors); output = the output Linear
+    (the default with --init torch, the small MuJoCo preset's, and this repo's before issue 31)"""
     obs_norm: Optional[Literal["random", "ema", "ema-step", "none"]] = None
     """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (the
     PointEnv default), ema = an exponential moving average updated once an epoch over the batch (the small
@@ -174,6 +175,8 @@ fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr,
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
     runs.apply_presets(args, "ibol.py", PRESETS, PAPER)  # the fields left at None
+    if args.encoder_scale_layer is None:  # the authors' placement goes with their init (docs/ibol.md)
+        args.encoder_scale_layer = "hidden" if args.init == "authors" else "output"
     runs.check_args(args, "ibol.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
                                              "num_u_samples", "num_z_samples", "threads", "eval_every",
                                              "checkpoint_every", "workers", "eval_trajectories", "norm_workers"),
@@ -335,7 +338,7 @@ class TrajectoryEncoder(nn.Module):
     and (separately) to the log-std of a diagonal Gaussian (appendix I.3)."""
 
     def __init__(self, obs_dim: int, dim_z: int, hidden: int, init_std: float, mean_scale: float,
-                 init: str = "authors", scale_layer: str = "output"):
+                 init: str = "authors", scale_layer: str = "hidden"):
         super().__init__()
         self.lstm = nn.LSTM(obs_dim, hidden, batch_first=True, bidirectional=True)  # PyTorch's init
 

@@ -96,7 +96,8 @@ def xavier_bound(fan_in, fan_out):
 
 def test_authors_init_is_xavier_uniform_with_zero_biases():
     """SPEC 8c: Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's heads; the first layer
-    as one Linear on [s, c]; one bound per Beta head; x10 on the encoder mean's last layer; log-std bias log 0.1."""
+    as one Linear on [s, c]; one bound per Beta head; x10 on the encoder mean's last hidden layer; log-std bias
+    log 0.1."""
     torch.manual_seed(0)
     obs, cond, act, hidden = 5, 2, 3, 64
     pi = ibol.BetaPolicy(obs, cond, act, hidden, init="authors")
@@ -109,9 +110,11 @@ def test_authors_init_is_xavier_uniform_with_zero_biases():
     enc = ibol.TrajectoryEncoder(obs, 2, hidden, init_std=0.1, mean_scale=10.0, init="authors")
     for head in (enc.mean, enc.log_std):
         for layer, (fi, fo) in zip((head[0], head[2]), ((2 * hidden, hidden), (hidden, hidden))):
-            assert layer.weight.abs().max() <= xavier_bound(fi, fo) and torch.all(layer.bias == 0)
-    last = xavier_bound(hidden, 2)
-    assert 0.9 * 10 * last < enc.mean[-1].weight.abs().max() <= 10 * last and torch.all(enc.mean[-1].bias == 0)
+            scale = 10 if head is enc.mean and layer is head[2] else 1
+            assert layer.weight.abs().max() <= scale * xavier_bound(fi, fo) and torch.all(layer.bias == 0)
+    last = xavier_bound(hidden, 2)  # the x10 is on the last hidden Linear, as get_last_linear_layers()['mean']
+    assert enc.mean[-1].weight.abs().max() <= last and torch.all(enc.mean[-1].bias == 0)
+    assert 0.9 * 10 * xavier_bound(hidden, hidden) < enc.mean[2].weight.abs().max() <= 10 * xavier_bound(hidden, hidden)
     assert enc.log_std[-1].weight.abs().max() <= last
     torch.testing.assert_close(enc.log_std[-1].bias, torch.full((2,), math.log(0.1)))
     # PyTorch's default (--init torch) is a different rule: U(+-1/sqrt(fan_in)) with non-zero biases
@@ -445,6 +448,7 @@ def test_presets_small_and_paper():
     paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
     assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr, paper.init) == (10_000, 64, 512, 1e-4, "authors")
     assert paper.obs_norm == "ema-step"  # [code] NormalizedEnvEx per sampling worker
+    assert (paper.encoder_scale_layer, small.encoder_scale_layer) == ("hidden", "output")  # follows --init
     hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
     assert hopper.num_trajectories == 32
     point = ibol.resolve_args(ibol.Args(env="PointEnv", paper=True))
