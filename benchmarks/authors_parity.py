@@ -111,6 +111,12 @@ def marginal_u(draws, n: int, horizon: int, num_u: int) -> torch.Tensor:
     return u
 
 
+def their_u_order(u: torch.Tensor, valid: torch.Tensor) -> np.ndarray:
+    """u (N, T, L, d) of the live (s, g) pairs, valid (N, T), as their marginal draws it: (L * transitions, d),
+    sample j outer and the transitions (path by path) inner, their unsqueeze_expand_flat_dim0 order."""
+    return u[valid].transpose(0, 1).reshape(-1, u.shape[-1]).numpy().copy()
+
+
 # ----------------------------------------------------------------------------------------------------
 # ibol.py's side
 def ours_step(args, nets, batch, log_scale, draws=None):
@@ -449,7 +455,7 @@ def main(argv=None) -> int:
         eps = [d for d in draws if d.dim() == 3][0]  # (K, N, d)
         u = (marginal_u(draws, n, horizon, args.num_u_samples) if args.recompute_marginal
              else u_collect if step == 0 else torch.randn(n, horizon, args.num_u_samples, args.dim_z))
-        u_flat = u[valid].transpose(0, 1).reshape(-1, args.dim_z).numpy().copy()  # (L * transitions, d), L outer
+        u_flat = their_u_order(u, valid)
         if opts.negative_control and step == 0:  # one (s, g) pair mid-batch: its most weighted u_j redrawn
             pair = int(valid.sum()) // 2
             nt = torch.nonzero(valid)[pair]
@@ -478,7 +484,7 @@ def main(argv=None) -> int:
           f"{' ending early (masks)' if opts.end_early else ''}, {opts.steps} gradient steps"
           f"{', negative control: one u redrawn in theirs' if opts.negative_control else ''}; "
           f"torch {torch.__version__}, {torch.backends.cpu.get_cpu_capability()}")
-    print(f"| quantity | ours (step 1) | theirs (step 1) | max abs diff | max rel diff |\n|---|---|---|---|---|")
+    print("| quantity | ours (step 1) | theirs (step 1) | max abs diff | max rel diff |\n|---|---|---|---|---|")
     worst = 0.0
     for name, (d, r, a, b) in rows.items():  # a tensor or a network's tensors: their L2 norm at step 1
         shown = [f"{x:.6g}" if isinstance(x, float) else f"norm {norm(x):.6g}" for x in (a, b)]

@@ -8,6 +8,7 @@ import importlib.util
 import os
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -84,5 +85,10 @@ def test_marginal_u_order_is_theirs():
     parity = load_parity()
     chunks = [torch.randn(8, 5, 3, 2), torch.randn(1, 5, 3, 2)]
     u = parity.marginal_u(chunks + [torch.randn(16, 9, 2)], 9, 5, 3)
-    flat = u.reshape(45, 3, 2).transpose(0, 1).reshape(-1, 2)
-    assert torch.equal(flat[1 * 45 + 8 * 5 + 4], chunks[1][0, 4, 1])  # sample j = 1 of trajectory 8, step 4
+    valid = torch.ones(9, 5, dtype=torch.bool)
+    flat = parity.their_u_order(u, valid)
+    assert flat.shape == (3 * 45, 2)
+    assert np.array_equal(flat[1 * 45 + 8 * 5 + 4], chunks[1][0, 4, 1].numpy())  # j = 1, trajectory 8, step 4
+    valid[0, 3:] = False  # trajectory 0 ended after 3 steps: its later pairs are not theirs
+    flat = parity.their_u_order(u, valid)
+    assert flat.shape == (3 * 43, 2) and np.array_equal(flat[2 * 43 + 3], chunks[0][1, 0, 2].numpy())
