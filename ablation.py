@@ -32,7 +32,7 @@ import subprocess
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Optional
 
@@ -329,12 +329,22 @@ def status(name: str, rc) -> str:
     return f"FAILED (exit {rc}, see {name}.log)"
 
 
-def run_local(runs, out: str, workers: int, threads: int, extra=()):
+def run_local(runs, out: str, workers: int, threads: int, extra=(), records=None):
+    """Run the runs, `workers` at a time. With --records, a run's record is written as soon as it finishes,
+    before its worker starts the next run: a grid that loses its machine keeps every run it finished."""
     runs = sorted(runs, key=lambda r: -r.cost * r.epochs)  # longest first: the grid ends sooner on few cores
+
+    def one(r):
+        name, rc, secs = run_one_local(r, out, threads, extra)
+        if records and rc == 0:
+            sync_records([r], out, records, extra)
+        return r, rc, secs
+
     with ThreadPoolExecutor(workers) as pool:  # each thread waits on one subprocess
-        for name, rc, secs in pool.map(lambda r: run_one_local(r, out, threads, extra), runs):
-            print(f"  {name}: {status(name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"
-                  f"{' (resumed)' if next(r for r in runs if r.name == name).resume else ''}", flush=True)
+        for f in as_completed([pool.submit(one, r) for r in runs]):  # reported as they end, not in order
+            r, rc, secs = f.result()
+            print(f"  {r.name}: {status(r.name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"
+                  f"{' (resumed)' if r.resume else ''}", flush=True)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -681,7 +691,7 @@ def main(argv=None):
             STOP.install()
         t0 = time.time()
         if todo:
-            run_local(todo, os.path.abspath(out), a.workers, a.threads, a.extra.split())
+            run_local(todo, os.path.abspath(out), a.workers, a.threads, a.extra.split(), a.records)
         print(f"{a.grid}: runs took {time.time() - t0:.0f} s", flush=True)
         if STOP.signum is not None:
             print(f"ablation.py: stopped by {signal.Signals(STOP.signum).name}; run the same command again to "

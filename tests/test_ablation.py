@@ -270,3 +270,27 @@ def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tm
     third = tmp_path / "machine3"
     ablation.sync_records(runs, str(third), str(records))
     assert sorted(r.name for r in ablation.pending(runs, str(third))) == sorted([missing, changed])
+
+
+def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path, monkeypatch):
+    """Issue 32: the record of a run is written when the run ends, not when the grid does, so a grid that
+    loses its machine mid-way keeps (and can commit) every run it finished. A failed run leaves none."""
+    runs = ablation.ibol_grid((1,), epochs=7)[:3]
+    out, records = tmp_path / "g", tmp_path / "records"
+    os.makedirs(out)
+    seen = []
+
+    def fake_one(run, out_, threads, extra):
+        seen.append(sorted(os.listdir(records)) if records.exists() else [])
+        if run.name == runs[2].name:
+            return run.name, 1, 0.0  # a failed run
+        fake_run(os.path.join(out_, run.name), epoch=7)
+        fake_curve(os.path.join(out_, run.name), [(7, 1.0)], seed=0)
+        return run.name, 0, 0.0
+
+    monkeypatch.setattr(ablation, "run_one_local", fake_one)
+    ablation.run_local(runs, str(out), workers=1, threads=1, extra=["--eval-every", "3"], records=str(records))
+    names = [r.name for r in sorted(runs, key=lambda r: -r.cost * r.epochs)]
+    assert seen == [[], names[:1], sorted(names[:2])]  # each run started after the previous run's record
+    assert sorted(os.listdir(records)) == sorted(names[:2])
+    assert json.loads((records / names[0] / "command.json").read_text())["extra"] == ["--eval-every", "3"]
