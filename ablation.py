@@ -7,6 +7,7 @@
                                          # appendix G's figure 5 (external returns)
   python ablation.py xyo         # appendix I.2, figure 7: DIAYN-, VALOR-, DADS-XYO on the Ant linearizer
   python ablation.py init        # IBOL with PyTorch's or the authors' init ([code]), u shared or per pair
+  python ablation.py marginal-u  # IBOL on the Ant linearizer with the marginal's u per pair or shared
   python ablation.py coverage    # appendix H, figure 6: linearizer coverage, reward x l, over seeds
   python ablation.py downstream  # appendix I.5: the meta-controller on every task with each method's skills
                                  # (those of the compare grids' runs), the goal space and random z
@@ -115,9 +116,10 @@ METHODS = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines
 SHIPPED_LINEARIZERS = {"Ant": "checkpoints/ant_linearizer.pt2", "HalfCheetah": "checkpoints/halfcheetah_linearizer.pt2"}
 # The MuJoCo grid's budget is what two cores give in 90 minutes: 300 epochs x 16 trajectories x 200 env steps
 # = 0.96 M env steps per run; an evaluation (2049 rollouts, 0.41 M env steps) costs as much as 130 epochs of
-# VALOR's training, so the curves have two points (docs/ablation.md).
+# VALOR's training, so a run is evaluated every 150 epochs (0.48 M env steps): 2 points at 300 epochs, 8 at
+# the 1200 of issue 33 (docs/ablation.md).
 MUJOCO_COMPARE_EPOCHS = 300
-MUJOCO_CURVE_POINTS = 2
+MUJOCO_EVAL_EVERY = 150
 # relative seconds per epoch on the Ant linearizer (charts/SPS, docs/ablation.md): the longest runs start first
 MUJOCO_COST = {"IBOL": 1.2, "DIAYN": 2.9, "VALOR": 1.6, "DADS": 3.45}
 
@@ -130,7 +132,7 @@ def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
     LinearizedBatch worker per run."""
     mujoco = env != "PointEnv"
     epochs = epochs or (MUJOCO_COMPARE_EPOCHS if mujoco else COMPARE_EPOCHS)
-    every = str(max(epochs // (MUJOCO_CURVE_POINTS if mujoco else CURVE_POINTS), 1))
+    every = str(min(MUJOCO_EVAL_EVERY, epochs) if mujoco else max(epochs // CURVE_POINTS, 1))
     extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1"] if mujoco else []  # runs start in REPO
     prefix = f"{env.lower()}_" if mujoco else ""
     return [Run(f"{prefix}{m.lower()}_s{seed}", METHODS[m], ["--env", env, *extra, "--seed", str(seed),
@@ -175,6 +177,25 @@ def init_grid(seeds, epochs=None, env="PointEnv", methods=None):
             for seed in seeds for name, flags in (MUJOCO_INIT_VARIANTS if mujoco else INIT_VARIANTS).items()]
 
 
+# issue 33: the marginal's u drawn per (s, g) pair (the authors' code, this repo's default) or shared by the
+# batch, on the shipped linearizer at the small MuJoCo preset
+MARGINAL_U_EPOCHS = 1200  # 3.84 M env steps, evaluated every MUJOCO_EVAL_EVERY
+
+
+def marginal_u_grid(seeds, epochs=None, env="Ant", methods=None):
+    """IBOL alone with u per pair and u shared, at the compare grid's MuJoCo settings, MARGINAL_U_EPOCHS. The
+    u-per-pair runs are the compare grid's IBOL runs (same names and flags), so a compare grid with the same
+    --out or --records and --epochs takes them as finished."""
+    pair = compare_grid(seeds, epochs or MARGINAL_U_EPOCHS, env=env, methods=["IBOL"])
+    shared = compare_grid(seeds, epochs or MARGINAL_U_EPOCHS, env=env, methods=["IBOL"])
+    for r in pair:
+        r.group = r.col = "u per pair (the default)"
+    for r in shared:
+        r.name, r.args = r.name.replace("ibol_", "ibol_u-shared_", 1), [*r.args, "--marginal-u", "shared"]
+        r.group = r.col = "u shared"
+    return [r for two in zip(pair, shared) for r in two]
+
+
 def coverage_grid(seeds, epochs=None, env="Ant"):
     """Figure 6: linearizer coverage for the inner-product and Euclidean rewards and l in {1, 10, 100}."""
     runs = []
@@ -217,7 +238,7 @@ DOWNSTREAM_EPOCHS = 500  # downstream.py's small default
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
          "xyo": (xyo_grid, (1,)),
-         "init": (init_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)),
+         "init": (init_grid, (1, 2, 3)), "marginal-u": (marginal_u_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)),
          "downstream": (downstream_grid, (1, 2))}
 
 
@@ -400,48 +421,76 @@ def n_seeds(n: int) -> str:
 
 def compose_curves(runs, out: str, path: str):
     """Learning curves: the low-bias I(Z;S_T) of every method against env steps and against training
-    wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted."""
-    fig, axes = subplots(1, 2, figsize=(11, 4))
+    wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted; where the
+    curves carry them (MuJoCo, issue 33), the 1 m x 1 m cells the prior skills visit and their mean external
+    return against env steps as well. The same numbers, mean ± std over seeds, go into a table beside it."""
     label = {r.group: r.col or r.group for r in runs}  # the column names: DIAYN-L on a linearizer
-    drawn, table = False, {}
-    for i, method in enumerate(dict.fromkeys(r.group for r in runs)):
+    data = {}  # method -> per-seed arrays of each quantity at the evaluations all its seeds have
+    for method in dict.fromkeys(r.group for r in runs):
         curves = [c for c in (metrics.load_curve(os.path.join(out, r.name)) for r in runs if r.group == method) if c]
         n = min((len(c) for c in curves), default=0)
         if n == 0:
             continue
-        drawn, color = True, f"C{i % 10}"
-        mi = np.array([[p["low_bias_mi"] for p in c[:n]] for c in curves])
-        chance = np.array([[p["low_bias_chance"] for p in c[:n]] for c in curves]).mean(0)
-        minutes = np.array([[(p["train_seconds"] or 0) / 60 for p in c[:n]] for c in curves]).mean(0)
-        for j, p in enumerate(curves[0][:n]):
-            table.setdefault((p["epoch"], p["env_steps"]), {})[method] = (mi[:, j].mean(), mi[:, j].std(),
-                                                                         chance[j], minutes[j])
-        for ax, key, scale in ((axes[0], "env_steps", 1e6), (axes[1], "train_seconds", 60.0)):
-            x = np.array([[p[key] or 0 for p in c[:n]] for c in curves]).mean(0) / scale
-            ax.plot(x, mi.mean(0), "o-", color=color, ms=3, label=f"{label[method]} ({n_seeds(len(curves))})")
-            ax.fill_between(x, mi.min(0), mi.max(0), color=color, alpha=0.2)
-            ax.plot(x, chance, ":", color=color)
-    if not drawn:
+
+        def get(key, scale=1.0):  # (seeds, n); NaN where a point lacks the key (curves from before it)
+            return np.array([[np.nan if p.get(key) is None else p[key] / scale for p in c[:n]] for c in curves])
+        data[method] = dict(points=[(p["epoch"], p["env_steps"]) for p in curves[0][:n]], seeds=len(curves),
+                            mi=get("low_bias_mi"), chance=get("low_bias_chance").mean(0),
+                            steps=get("env_steps", 1e6).mean(0), minutes=np.nan_to_num(get("train_seconds", 60.0)).mean(0),
+                            cells=get("visited_cells_1m"), ret=get("external_return"))
+    if not data:
         return None
+    has = lambda key: any(np.isfinite(d[key]).any() and np.nanmax(np.abs(d[key])) > 0 for d in data.values())
+    extra = [(k, name) for k, name in (("cells", "1 m x 1 m cells visited (2000 prior skills)"),
+                                       ("ret", "external return of the prior skills (mean)")) if has(k)]
+    rows = 2 if extra else 1  # the MuJoCo quantities on a second row
+    fig, axes = subplots(rows, 2, squeeze=False, figsize=(11, 4 * rows))
+    axes = axes.flatten()
+    if len(extra) == 1:
+        axes[3].set_axis_off()
+    for i, (method, d) in enumerate(data.items()):
+        color, legend = f"C{i % 10}", f"{label[method]} ({n_seeds(d['seeds'])})"
+        for ax, x, key in ((axes[0], d["steps"], "mi"), (axes[1], d["minutes"], "mi"),
+                           *((axes[2 + j], d["steps"], k) for j, (k, _) in enumerate(extra))):
+            y = d[key]
+            ok = np.isfinite(y).all(0)
+            if not ok.any():
+                continue
+            ax.plot(x[ok], y[:, ok].mean(0), "o-", color=color, ms=3, label=legend)
+            ax.fill_between(x[ok], y[:, ok].min(0), y[:, ok].max(0), color=color, alpha=0.2)
+            if key == "mi":
+                ax.plot(x, d["chance"], ":", color=color)
     axes[0].set(xlabel="env steps (millions)", ylabel="low-bias I(Z; S_T), nats")
     axes[1].set(xlabel="training wall-clock, minutes (evaluations excluded)")
+    for j, (_, name) in enumerate(extra):
+        axes[2 + j].set(xlabel="env steps (millions)", ylabel=name)
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("learning curves: low-bias I (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), mean over "
                  "seeds, shaded min-max; dotted: chance (z permuted)", fontsize=9)
     save(fig, path)
-    methods = list(dict.fromkeys(m for row in table.values() for m in row))
-    lines = ["| epoch | env steps | " + " | ".join(f"{label[m]}: low-bias I (chance), train min" for m in methods) + " |",
-             "|---|---|" + "---|" * len(methods)]
-    for (epoch, steps), row in sorted(table.items(), key=lambda kv: kv[0][0]):
-        cells = [f"{row[m][0]:.3f} ± {row[m][1]:.3f} ({row[m][2]:.3f}), {row[m][3]:.1f}" if m in row else ""
-                 for m in methods]
-        lines.append(f"| {epoch} | {steps} | " + " | ".join(cells) + " |")
+
+    def table(title, cell):
+        points = sorted({p for d in data.values() for p in d["points"]})
+        lines = [title, "", "| epoch | env steps | " + " | ".join(label[m] for m in data) + " |",
+                 "|---|---|" + "---|" * len(data)]
+        for p in points:
+            row = [cell(d, d["points"].index(p)) if p in d["points"] else "" for d in data.values()]
+            lines.append(f"| {p[0]} | {p[1]} | " + " | ".join(row) + " |")
+        return "\n".join(lines) + "\n"
+
+    def pm(y, j, digits):
+        return "" if not np.isfinite(y[:, j]).all() else f"{y[:, j].mean():.{digits}f} ± {y[:, j].std():.{digits}f}"
+    text = table("Learning curves: low-bias I(Z;S_T) (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), "
+                 "mean ± std over seeds, chance (z permuted) in brackets, then the mean training wall-clock in "
+                 "minutes (evaluations excluded).",
+                 lambda d, j: f"{pm(d['mi'], j, 3)} ({d['chance'][j]:.3f}), {d['minutes'][j]:.1f}")
+    for key, name in extra:
+        text += "\n" + table(f"{name[0].upper()}{name[1:]}, mean ± std over seeds.",
+                             lambda d, j, key=key: pm(d[key], j, 0 if key == "cells" else 1))
     with open(path.replace(".png", ".md"), "w") as f:
-        f.write("Learning curves: low-bias I(Z;S_T) (B = 8; PointEnv: fixed ranges, MuJoCo: min-max of S_T), "
-                "mean ± std over seeds, chance (z permuted) in brackets, then the mean training wall-clock in "
-                "minutes (evaluations excluded).\n\n" + "\n".join(lines) + "\n")
+        f.write(text)
     return path
 
 
@@ -580,6 +629,12 @@ def compose(grid: str, runs, out: str):
         return compose_traces(runs, out, TRACES_TITLES[grid], f"{prefix}_traces.png")
     if grid in ("downstream", "init"):
         return (compose_downstream if grid == "downstream" else compose_curves)(runs, out, f"{prefix}_curves.png")
+    if grid == "marginal-u":
+        traces = compose_traces(runs, out, "IBOL: u per pair against u shared, the 49 fixed skills per seed",
+                                f"{prefix}_traces.png")
+        if traces:
+            print(f"composed {traces}")
+        return compose_curves(runs, out, f"{prefix}_curves.png")
     if grid == "compare":
         title = "the same 49 fixed skills for every method (main paper, figure 1 layout)"
         for extra in (compose_curves(runs, out, f"{prefix}_curves.png"),
@@ -615,15 +670,16 @@ def main(argv=None):
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("grid", choices=list(GRIDS), help="which figure to reproduce")
     p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="seeds (default: 1; compare and init 1 2 3; coverage 1-4)")
+                   help="seeds (default: 1; compare, init and marginal-u 1 2 3; coverage 1-4)")
     p.add_argument("--epochs", type=int, default=None,
                    help="epochs of every run (default: ibol 800, baselines the scripts' defaults, compare "
-                        f"{COMPARE_EPOCHS}, init 600 (1000 on MuJoCo), coverage 800)")
+                        f"{COMPARE_EPOCHS} ({MUJOCO_COMPARE_EPOCHS} on MuJoCo), init 600 (1000 on MuJoCo), marginal-u "
+                        f"{MARGINAL_U_EPOCHS}, coverage 800)")
     p.add_argument("--out", default=None, help="output directory (default runs/ablation/GRID, compare on MuJoCo "
                                                "runs/ablation/compare_ENV)")
     p.add_argument("--env", default="PointEnv",
-                   help=f"compare, xyo, init: PointEnv (compare's and init's default), or "
-                        f"{' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer (xyo's default: Ant)")
+                   help=f"compare, xyo, init, marginal-u: PointEnv (compare's and init's default), or "
+                        f"{' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer (xyo's and marginal-u's default: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
                    help=f"compare and xyo: a subset of {' '.join(METHODS)}")
     p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
@@ -653,14 +709,16 @@ def main(argv=None):
         fail(f"unknown task {', '.join(unknown)}; known: {', '.join(DOWNSTREAM_TASKS)}")
     if a.tasks and a.grid != "downstream":
         fail("--tasks is for the downstream grid")
-    env = "Ant" if a.grid == "xyo" and a.env == "PointEnv" else a.env  # the x-y prior needs a MuJoCo env
-    if (env != "PointEnv" and a.grid not in ("compare", "xyo", "init")) or \
+    # the x-y prior needs a MuJoCo env; PointEnv's u per pair against shared is the init grid
+    env = "Ant" if a.grid in ("xyo", "marginal-u") and a.env == "PointEnv" else a.env
+    if (env != "PointEnv" and a.grid not in ("compare", "xyo", "init", "marginal-u")) or \
             (a.methods and a.grid not in ("compare", "xyo")):
         fail("--env is for the compare, xyo and init grids, --methods for compare and xyo")
     if a.methods == ["IBOL"] and a.grid == "xyo":
         fail("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     make, default_seeds = GRIDS[a.grid]
-    runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods) if a.grid in ("compare", "xyo", "init")
+    runs = (make(a.seeds or default_seeds, a.epochs, env=env, methods=a.methods)
+            if a.grid in ("compare", "xyo", "init", "marginal-u")
             else make(a.seeds or default_seeds, a.epochs, skills_from=os.path.abspath(a.skills_from))
             if a.grid == "downstream" else make(a.seeds or default_seeds, a.epochs))
     if a.tasks:  # downstream: only these tasks' runs (the composed figure then has their panels only)

@@ -293,7 +293,8 @@ def evaluate_skills(rollout, draw_z, loc_range, n: int, seed: int, run_dir: str,
     point = {"epoch": info.get("epoch"), "env_steps": info.get("env_steps"), "train_seconds": train_seconds}
     point.update(low_bias_mi=lb["mi"], low_bias_chance=lb["chance"]["mi"], mi=p["mi"], chance=p["chance"]["mi"],
                  sepin1=p["sepin@1"], sepin1_chance=p["chance"]["sepin@1"], wsepin=p["wsepin"],
-                 wsepin_chance=p["chance"]["wsepin"], coverage=result["coverage"])
+                 wsepin_chance=p["chance"]["wsepin"], coverage=result["coverage"], visited_cells_1m=cells,
+                 external_return=result["external_return"]["mean"] if "external_return" in result else None)
     with open(os.path.join(run_dir, "curve.jsonl"), "a") as f:
         f.write(json.dumps(point) + "\n")
     plot_traces(traces, z_fixed, out["s"], out["z"], loc_range, result, os.path.join(run_dir, "traces.png"), title)

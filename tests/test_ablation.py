@@ -294,3 +294,31 @@ def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path
     assert seen == [[], names[:1], sorted(names[:2])]  # each run started after the previous run's record
     assert sorted(os.listdir(records)) == sorted(names[:2])
     assert json.loads((records / names[0] / "command.json").read_text())["extra"] == ["--eval-every", "3"]
+
+
+def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_shared_u(tmp_path):
+    """Issue 33: IBOL alone on Ant, u per pair (the compare grid's own IBOL runs, names and flags alike, so a
+    compare grid at the same epochs takes them as finished) against u shared; the curves carry the 1 m cells
+    and the external return, each with its own table."""
+    runs = ablation.marginal_u_grid((1, 2))
+    compare = ablation.compare_grid((1, 2), epochs=1200, env="Ant", methods=["IBOL"])
+    assert [(r.name, r.args) for r in runs[::2]] == [(r.name, r.args) for r in compare]
+    assert [r.name for r in runs[1::2]] == ["ant_ibol_u-shared_s1", "ant_ibol_u-shared_s2"]
+    assert all(r.args == c.args + ["--marginal-u", "shared"] for r, c in zip(runs[1::2], compare))
+    assert {r.epochs for r in runs} == {1200}
+    assert all(r.args[r.args.index("--eval-every") + 1] == "150" for r in runs)  # 8 points to 3.84 M steps
+    for i, r in enumerate(runs):
+        seed = int(r.name[-1])
+        fake_run(tmp_path / r.name, epoch=1200, seed=i)
+        with open(tmp_path / r.name / "curve.jsonl", "w") as f:
+            for epoch in (150, 300):
+                f.write(json.dumps({"epoch": epoch, "env_steps": epoch * 3200, "train_seconds": 60.0 * seed,
+                                    "low_bias_mi": 1.0 + i, "low_bias_chance": 0.4,
+                                    "visited_cells_1m": 100 * seed + epoch, "external_return": -10.0 * i}) + "\n")
+    assert ablation.compose("marginal-u", runs, str(tmp_path)).endswith("marginal-u_curves.png")
+    assert (tmp_path / "marginal-u_traces.png").exists()
+    text = (tmp_path / "marginal-u_curves.md").read_text()
+    assert "| 150 | 480000 | 2.000 ± 1.000 (0.400), 1.5 | 3.000 ± 1.000 (0.400), 1.5 |" in text  # runs 0, 2 | 1, 3
+    cells = text[text.index("1 m x 1 m cells"):]
+    assert "| 300 | 960000 | 450 ± 50 | 450 ± 50 |" in cells  # seeds 1, 2: 400, 500
+    assert "| 150 | 480000 | -10.0 ± 10.0 | -20.0 ± 10.0 |" in text[text.index("External return"):]

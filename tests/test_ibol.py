@@ -394,6 +394,8 @@ def test_learning_curve_has_one_line_per_evaluation(tmp_path):
     assert 0 < points[0]["train_seconds"] < points[1]["train_seconds"]
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert points[1]["low_bias_mi"] == m["low_bias"]["mi"] and points[1]["chance"] == m["paper"]["chance"]["mi"]
+    assert points[1]["visited_cells_1m"] == m["visited_cells_1m"] > 0  # the curves of issue 33: 1 m cells
+    assert points[1]["external_return"] == m["external_return"]["mean"]  # and the external return
 
 
 def test_resume_of_a_checkpoint_from_before_the_init_flags(tmp_path):
