@@ -415,6 +415,32 @@ def compose_traces(runs, out: str, title: str, path: str):
     return path
 
 
+def compose_table(runs, out: str, path: str):
+    """The table beside a traces grid, one line per run: the low-bias I(Z;S_T), SEPIN@1 and WSEPIN (B = 8,
+    N = 20000 on PointEnv, each with its chance level: z permuted), the std of the 2000 prior skills' S_T per
+    location dim, and the low-bias I at every evaluation of the run's curve."""
+    lines = ["| row | column | low-bias I (chance) | low-bias SEPIN@1 (chance) | low-bias WSEPIN (chance) | "
+             "std of S_T | low-bias I at each evaluation (epoch: I) |", "|---|---|---|---|---|---|---|"]
+    for r in runs:
+        d = os.path.join(out, r.name)
+        loaded = metrics.load_run(d)
+        if loaded is None:
+            lines.append(f"| {r.row} | {r.col} | not run | | | | |")
+            continue
+        samples, m = loaded
+        lb = m["low_bias"]
+        std = ", ".join(f"{v:.2f}" for v in np.asarray(samples["s"]).std(0))
+        curve = ", ".join(f"{p['epoch']}: {p['low_bias_mi']:.3f}" for p in metrics.load_curve(d))
+        lines.append(f"| {r.row} | {r.col} | {lb['mi']:.3f} ({lb['chance']['mi']:.3f}) | "
+                     f"{lb['sepin@1']:.3f} ({lb['chance']['sepin@1']:.3f}) | "
+                     f"{lb['wsepin']:.3f} ({lb['chance']['wsepin']:.3f}) | ({std}) | {curve} |")
+    with open(path, "w") as f:
+        f.write("Per run: the low-bias figures (B = 8; PointEnv: N = 20000 over fixed ranges, MuJoCo: the 2000 "
+                "prior skills over the min-max of S_T) with their chance levels (z permuted), the std of S_T "
+                "over the 2000 prior skills, and the learning curve.\n\n" + "\n".join(lines) + "\n")
+    return path
+
+
 def n_seeds(n: int) -> str:
     return f"{n} seed" + ("s" if n != 1 else "")  # a legend's count: '1 seed', '2 seeds'
 
@@ -626,6 +652,7 @@ TRACES_TITLES = {"ibol": "IBOL on PointEnv (appendix J, figure 8)",
 def compose(grid: str, runs, out: str):
     prefix = os.path.join(out, grid)
     if grid in TRACES_TITLES:
+        print(f"composed {compose_table(runs, out, f'{prefix}_table.md')}")
         return compose_traces(runs, out, TRACES_TITLES[grid], f"{prefix}_traces.png")
     if grid in ("downstream", "init"):
         return (compose_downstream if grid == "downstream" else compose_curves)(runs, out, f"{prefix}_curves.png")

@@ -108,8 +108,19 @@ def test_trace_composer_on_fabricated_runs(tmp_path):
     runs = ablation.ibol_grid((1,), epochs=5)
     for i, r in enumerate(runs[:5]):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
+    lb = {"mi": 1.25, "sepin@1": 0.75, "wsepin": 0.5,
+          "chance": {"mi": 0.03, "sepin@1": 0.02, "wsepin": 0.01}}  # the low-bias block metrics.evaluate_run writes
+    for r in runs[:5]:
+        with open(tmp_path / r.name / "metrics.json", "w") as f:
+            json.dump({"epoch": 5, "low_bias": lb}, f)
+    fake_curve(tmp_path / runs[0].name, [(2, 0.5), (5, 1.25)], seed=0)
     path = ablation.compose("ibol", runs, str(tmp_path))
     assert path.endswith("ibol_traces.png") and os.path.getsize(path) > 10_000
+    rows = (tmp_path / "ibol_table.md").read_text().splitlines()
+    std = np.load(tmp_path / runs[0].name / "eval_samples.npz")["s"].std(0)  # z * 0.5 of fake_run
+    assert f"| lambda = 1.5 | beta = 0.225 | 1.250 (0.030) | 0.750 (0.020) | 0.500 (0.010) | " \
+           f"({std[0]:.2f}, {std[1]:.2f}) | 2: 0.500, 5: 1.250 |" in rows
+    assert sum("| not run |" in row for row in rows) == 7  # the 7 cells without a run
 
 
 def test_compare_composer_table_has_mean_and_std_over_seeds(tmp_path):
