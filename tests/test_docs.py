@@ -75,10 +75,11 @@ SCRIPTS = [c for c in COMMANDS if c not in GRIDS]
 # GoalTask, which tests/test_downstream.py checks); the xyo grid on DADS (DIAYN's and VALOR's --xyo runs are
 # in tests/test_baselines.py and in the commands above). Every run of the whole grid still parses, below.
 GRID_CUT = {"compare": ["--seeds", "1", "2"], "ibol": [], "baselines": [], "init": [], "coverage": ["--seeds", "1"],
-            "xyo": ["--seeds", "1", "--methods", "DADS"], "downstream": ["--seeds", "1", "--tasks", "AntGoal"]}
+            "xyo": ["--seeds", "1", "--methods", "DADS"], "downstream": ["--seeds", "1", "--tasks", "AntGoal"],
+            "marginal-u": ["--seeds", "1"]}
 COMPOSED = {"compare": "compare_table.md", "ibol": "ibol_traces.png", "baselines": "baselines_traces.png",
             "init": "init_curves.png", "coverage": "coverage_coverage.png", "xyo": "xyo_traces.png",
-            "downstream": "downstream_curves.md"}
+            "downstream": "downstream_curves.md", "marginal-u": "marginal-u_curves.png"}
 
 
 @pytest.mark.parametrize("command", SCRIPTS)
@@ -95,7 +96,8 @@ def test_every_command_block_runs_on_a_tiny_budget(command, tmp_path, monkeypatc
 
 # A grid's cut to fewer runs where its runs differ only in flags that other tests cover (the coverage grid's
 # reward x l: tests/test_linearizer.py runs both rewards and every l); the composer then draws the runs it has.
-GRID_RUNS = {"coverage": {"lin_inner_l1_s1", "lin_euclidean_l100_s1"}}
+GRID_RUNS = {"coverage": {"lin_inner_l1_s1", "lin_euclidean_l100_s1"},
+             "marginal-u": {"ant_ibol_u-shared_s1"}}  # its u-per-pair run is the compare grid's IBOL run
 
 
 def _run_grid(args, out):
