@@ -431,9 +431,9 @@ def compose_table(runs, out: str, path: str):
         lb = m["low_bias"]
         std = ", ".join(f"{v:.2f}" for v in np.asarray(samples["s"]).std(0))
         curve = ", ".join(f"{p['epoch']}: {p['low_bias_mi']:.3f}" for p in metrics.load_curve(d))
-        lines.append(f"| {r.row} | {r.col} | {lb['mi']:.3f} ({lb['chance']['mi']:.3f}) | "
-                     f"{lb['sepin@1']:.3f} ({lb['chance']['sepin@1']:.3f}) | "
-                     f"{lb['wsepin']:.3f} ({lb['chance']['wsepin']:.3f}) | ({std}) | {curve} |")
+        show = lambda k: (f"{lb[k]:.3f} ({lb['chance'][k]:.3f})" if np.isfinite(lb[k])
+                          else "undefined (I = 0)")  # WSEPIN weighs by I(z_i; S), which a collapsed run lacks
+        lines.append(f"| {r.row} | {r.col} | {show('mi')} | {show('sepin@1')} | {show('wsepin')} | ({std}) | {curve} |")
     with open(path, "w") as f:
         f.write("Per run: the low-bias figures (B = 8; PointEnv: N = 20000 over fixed ranges, MuJoCo: the 2000 "
                 "prior skills over the min-max of S_T) with their chance levels (z permuted), the std of S_T "
