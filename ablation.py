@@ -238,7 +238,8 @@ DOWNSTREAM_EPOCHS = 500  # downstream.py's small default
 
 GRIDS = {"ibol": (ibol_grid, (1,)), "baselines": (baselines_grid, (1,)), "compare": (compare_grid, (1, 2, 3)),
          "xyo": (xyo_grid, (1,)),
-         "init": (init_grid, (1, 2, 3)), "marginal-u": (marginal_u_grid, (1, 2, 3)), "coverage": (coverage_grid, (1, 2, 3, 4)),
+         "init": (init_grid, (1, 2, 3)), "marginal-u": (marginal_u_grid, (1, 2, 3)),
+         "coverage": (coverage_grid, (1, 2, 3, 4)),
          "downstream": (downstream_grid, (1, 2))}
 
 
@@ -462,7 +463,8 @@ def compose_curves(runs, out: str, path: str):
             return np.array([[np.nan if p.get(key) is None else p[key] / scale for p in c[:n]] for c in curves])
         data[method] = dict(points=[(p["epoch"], p["env_steps"]) for p in curves[0][:n]], seeds=len(curves),
                             mi=get("low_bias_mi"), chance=get("low_bias_chance").mean(0),
-                            steps=get("env_steps", 1e6).mean(0), minutes=np.nan_to_num(get("train_seconds", 60.0)).mean(0),
+                            steps=get("env_steps", 1e6).mean(0),
+                            minutes=np.nan_to_num(get("train_seconds", 60.0)).mean(0),
                             cells=get("visited_cells_1m"), ret=get("external_return"))
     if not data:
         return None
@@ -706,7 +708,8 @@ def main(argv=None):
                                                "runs/ablation/compare_ENV)")
     p.add_argument("--env", default="PointEnv",
                    help=f"compare, xyo, init, marginal-u: PointEnv (compare's and init's default), or "
-                        f"{' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer (xyo's and marginal-u's default: Ant)")
+                        f"{' or '.join(SHIPPED_LINEARIZERS)} on its shipped linearizer (the default of xyo and "
+                        "marginal-u: Ant)")
     p.add_argument("--methods", nargs="+", default=None, metavar="NAME",
                    help=f"compare and xyo: a subset of {' '.join(METHODS)}")
     p.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
