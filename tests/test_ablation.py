@@ -81,7 +81,7 @@ def test_curve_composer_averages_seeds_at_each_evaluation(tmp_path):
 
 
 def fake_run(d, epoch, seed=0):
-    """A run directory with the files the composer reads."""
+    """A run directory with the files the composers read (the low-bias block as metrics.evaluate_run writes it)."""
     os.makedirs(d)
     rng = np.random.default_rng(seed)
     z = rng.normal(size=(50, 2))
@@ -89,7 +89,8 @@ def fake_run(d, epoch, seed=0):
              s_low_range=np.array([[-5.05, 5.05], [-5.05, 5.05]]), z_fixed=z[:3],
              traces=np.cumsum(rng.normal(size=(3, 51, 2)) * 0.1, 1))
     with open(os.path.join(d, "metrics.json"), "w") as f:
-        json.dump({"epoch": epoch, "low_bias": {"mi": 1.25}, "coverage": 100 + seed, "coverage_random": 50}, f)
+        json.dump({"epoch": epoch, "low_bias": {"mi": 1.25, "sepin@1": 0.75, "wsepin": 0.5, "chance": {
+            "mi": 0.03, "sepin@1": 0.02, "wsepin": 0.01}}, "coverage": 100 + seed, "coverage_random": 50}, f)
 
 
 def test_resume_rule_skips_finished_and_moves_unfinished_aside(tmp_path):
@@ -108,11 +109,6 @@ def test_trace_composer_on_fabricated_runs(tmp_path):
     runs = ablation.ibol_grid((1,), epochs=5)
     for i, r in enumerate(runs[:5]):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
-    lb = {"mi": 1.25, "sepin@1": 0.75, "wsepin": 0.5,
-          "chance": {"mi": 0.03, "sepin@1": 0.02, "wsepin": 0.01}}  # the low-bias block metrics.evaluate_run writes
-    for r in runs[:5]:
-        with open(tmp_path / r.name / "metrics.json", "w") as f:
-            json.dump({"epoch": 5, "low_bias": lb}, f)
     fake_curve(tmp_path / runs[0].name, [(2, 0.5), (5, 1.25)], seed=0)
     path = ablation.compose("ibol", runs, str(tmp_path))
     assert path.endswith("ibol_traces.png") and os.path.getsize(path) > 10_000
