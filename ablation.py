@@ -338,7 +338,20 @@ def run_one_local(run: Run, out: str, threads: int, extra) -> tuple[str, int, fl
         proc.wait()
         with STOP.lock:
             STOP.procs.discard(proc)
+    if proc.returncode == 0:
+        write_machine(os.path.join(out, run.name))
     return run.name, proc.returncode, time.time() - t0
+
+
+def write_machine(run_dir: str):
+    """machine.json: the CPU kind of the machine that finished the run. Seeds reproduce bit for bit only within
+    one kind (AVX2 and AVX512 give different float32 round-off), so a record that outlives its machine says
+    which kind made it; a run resumes from a checkpoint only on the machine that wrote it."""
+    import torch
+
+    with open(os.path.join(run_dir, "machine.json"), "w") as f:
+        json.dump({"cpu_capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__,
+                   "finished": time.strftime("%Y-%m-%d")}, f, indent=1)
 
 
 def status(name: str, rc) -> str:
@@ -421,24 +434,29 @@ def compose_table(runs, out: str, path: str):
     N = 20000 on PointEnv, each with its chance level: z permuted), the std of the 2000 prior skills' S_T per
     location dim, and the low-bias I at every evaluation of the run's curve."""
     lines = ["| row | column | low-bias I (chance) | low-bias SEPIN@1 (chance) | low-bias WSEPIN (chance) | "
-             "std of S_T | low-bias I at each evaluation (epoch: I) |", "|---|---|---|---|---|---|---|"]
+             "std of S_T | low-bias I at each evaluation (epoch: I) | training s | CPU |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         d = os.path.join(out, r.name)
         loaded = metrics.load_run(d)
         if loaded is None:
-            lines.append(f"| {r.row} | {r.col} | not run | | | | |")
+            lines.append(f"| {r.row} | {r.col} | not run | | | | | | |")
             continue
         samples, m = loaded
         lb = m["low_bias"]
         std = ", ".join(f"{v:.2f}" for v in np.asarray(samples["s"]).std(0))
-        curve = ", ".join(f"{p['epoch']}: {p['low_bias_mi']:.3f}" for p in metrics.load_curve(d))
+        points = metrics.load_curve(d)
+        curve = ", ".join(f"{p['epoch']}: {p['low_bias_mi']:.3f}" for p in points)
+        seconds = f"{points[-1]['train_seconds']:.0f}" if points and "train_seconds" in points[-1] else ""
+        cpu = (metrics.load_json(os.path.join(d, "machine.json")) or {}).get("cpu_capability", "not recorded")
         show = lambda k: (f"{lb[k]:.3f} ({lb['chance'][k]:.3f})" if np.isfinite(lb[k])
                           else "undefined (I = 0)")  # WSEPIN weighs by I(z_i; S), which a collapsed run lacks
-        lines.append(f"| {r.row} | {r.col} | {show('mi')} | {show('sepin@1')} | {show('wsepin')} | ({std}) | {curve} |")
+        lines.append(f"| {r.row} | {r.col} | {show('mi')} | {show('sepin@1')} | {show('wsepin')} | ({std}) | {curve} | {seconds} | {cpu} |")
     with open(path, "w") as f:
         f.write("Per run: the low-bias figures (B = 8; PointEnv: N = 20000 over fixed ranges, MuJoCo: the 2000 "
                 "prior skills over the min-max of S_T) with their chance levels (z permuted), the std of S_T "
-                "over the 2000 prior skills, and the learning curve.\n\n" + "\n".join(lines) + "\n")
+                "over the 2000 prior skills, the learning curve, the training seconds (evaluations excluded, summed "
+                "over restarts) and the CPU kind of the machine that finished the run.\n\n" + "\n".join(lines) + "\n")
     return path
 
 

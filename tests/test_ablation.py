@@ -109,13 +109,15 @@ def test_trace_composer_on_fabricated_runs(tmp_path):
     runs = ablation.ibol_grid((1,), epochs=5)
     for i, r in enumerate(runs[:5]):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
-    fake_curve(tmp_path / runs[0].name, [(2, 0.5), (5, 1.25)], seed=0)
+    fake_curve(tmp_path / runs[0].name, [(2, 0.5), (120, 1.25)], seed=0)
+    (tmp_path / runs[0].name / "machine.json").write_text(json.dumps({"cpu_capability": "AVX512"}))
     path = ablation.compose("ibol", runs, str(tmp_path))
     assert path.endswith("ibol_traces.png") and os.path.getsize(path) > 10_000
     rows = (tmp_path / "ibol_table.md").read_text().splitlines()
     std = np.load(tmp_path / runs[0].name / "eval_samples.npz")["s"].std(0)  # z * 0.5 of fake_run
     assert f"| lambda = 1.5 | beta = 0.225 | 1.250 (0.030) | 0.750 (0.020) | 0.500 (0.010) | " \
-           f"({std[0]:.2f}, {std[1]:.2f}) | 2: 0.500, 5: 1.250 |" in rows
+           f"({std[0]:.2f}, {std[1]:.2f}) | 2: 0.500, 120: 1.250 | 12 | AVX512 |" in rows  # 120 * 0.1 s
+    assert rows[-11].endswith("|  | not recorded |")  # the next cell: no curve, no machine.json
     assert sum("| not run |" in row for row in rows) == 7  # the 7 cells without a run
 
 
@@ -137,6 +139,10 @@ def test_interrupted_grid_reruns_only_the_unfinished_runs(tmp_path):
     assert "2 to run" in proc.stdout and "composed" in proc.stdout
     names = ["ibol_s1", "valor_s1"]
     assert all(ablation.is_finished(str(out / n), 1) for n in names)
+    import torch
+
+    assert json.loads((out / "ibol_s1" / "machine.json").read_text())["cpu_capability"] == \
+        torch.backends.cpu.get_cpu_capability()  # the machine that finished the run, for its records
     before = {n: os.path.getmtime(out / n / "metrics.json") for n in names}
     os.remove(out / "valor_s1" / "metrics.json")  # as if killed before its evaluation
     proc = run("ablation.py", *grid, cwd=tmp_path)
@@ -254,16 +260,18 @@ def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tm
         fake_run(first / r.name, epoch=7, seed=i)
         fake_curve(first / r.name, [(7, 1.0)], seed=i)
         (first / r.name / "checkpoint.pt").write_bytes(b"x" * 100_000)  # never part of a record
+    (first / runs[0].name / "machine.json").write_text(json.dumps({"cpu_capability": "AVX2"}))
     grid = ["ibol", "--epochs", "7", "--records", str(records)]
     ablation.main([*grid, "--out", str(first), "--compose-only"])
-    for r in runs:
+    for i, r in enumerate(runs):
         assert sorted(os.listdir(records / r.name)) == ["command.json", "curve.jsonl", "eval_samples.npz",
-                                                        "metrics.json"]
+                                                        *(["machine.json"] if i == 0 else []), "metrics.json"]
         assert sum(f.stat().st_size for f in (records / r.name).iterdir()) < 20_000
     with np.load(records / runs[0].name / "eval_samples.npz") as f:
         assert "z_low" not in f.files and f["traces"].dtype == np.float32
     fresh = tmp_path / "machine2"  # a fresh clone: the records, no runs
     assert ablation.main([*grid, "--out", str(fresh)]) == runs  # nothing to run: 12 from records
+    assert "| 7: 1.000 | 1 | AVX2 |" in (fresh / "ibol_table.md").read_text()  # the kind that made the record
     assert (fresh / "ibol_traces.png").stat().st_size > 10_000
     for r in runs:
         np.testing.assert_allclose(np.load(fresh / r.name / "eval_samples.npz")["traces"],
