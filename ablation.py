@@ -432,7 +432,8 @@ def compose_traces(runs, out: str, title: str, path: str):
 def compose_table(runs, out: str, path: str):
     """The table beside a traces grid, one line per run: the low-bias I(Z;S_T), SEPIN@1 and WSEPIN (B = 8,
     N = 20000 on PointEnv, each with its chance level: z permuted), the std of the 2000 prior skills' S_T per
-    location dim, and the low-bias I at every evaluation of the run's curve."""
+    location dim, the low-bias I at every evaluation of the run's curve, its training seconds and the CPU kind
+    of its machine.json."""
     lines = ["| row | column | low-bias I (chance) | low-bias SEPIN@1 (chance) | low-bias WSEPIN (chance) | "
              "std of S_T | low-bias I at each evaluation (epoch: I) | training s | CPU |",
              "|---|---|---|---|---|---|---|---|---|"]

@@ -219,9 +219,9 @@ RECORD_SAMPLES = ("z", "s", "z_fixed", "traces", "s_low_range", "external_return
 def write_record(run_dir: str, record_dir: str):
     """A finished run's record: the small part of what `evaluate_skills` leaves, tens of KB that a repo can
     hold, from which the grids' figures compose (args.json, metrics.json, curve.jsonl, machine.json where the
-    grid runner wrote it, and eval_samples.npz
-    with the prior skills' z, S_T and external returns and the fixed skills' traces, in float32; not the
-    low-bias samples, which metrics.json summarizes). Written to a temporary folder, then renamed."""
+    grid runner wrote it, and eval_samples.npz with the prior skills' z, S_T and external returns and the
+    fixed skills' traces, in float32; not the low-bias samples, which metrics.json summarizes). Written to a
+    temporary folder, then renamed."""
     import shutil
 
     tmp = f"{record_dir}.tmp{os.getpid()}"
