@@ -171,28 +171,29 @@ def init_grid(seeds, epochs=None, env="PointEnv", methods=None):
     mujoco = env != "PointEnv"
     epochs = epochs or (1000 if mujoco else 600)
     every = str(max(epochs // (4 if mujoco else 6), 1))
-    extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1"] if mujoco else []
+    # issue 31 ran before the small MuJoCo preset shared u (issue 33): its runs keep u per pair
+    extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1", "--marginal-u", "pair"] if mujoco else []
     return [Run(f"{env.lower() + '_' if mujoco else ''}ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
                 ["--env", env, *extra, "--seed", str(seed), "--eval-every", every, *flags], epochs, group=name)
             for seed in seeds for name, flags in (MUJOCO_INIT_VARIANTS if mujoco else INIT_VARIANTS).items()]
 
 
-# issue 33: the marginal's u drawn per (s, g) pair (the authors' code, this repo's default) or shared by the
-# batch, on the shipped linearizer at the small MuJoCo preset
+# issue 33: the marginal's u drawn per (s, g) pair (the authors' code) or shared by the batch (the small
+# MuJoCo preset's default since this grid), on the shipped linearizer at the small MuJoCo preset
 MARGINAL_U_EPOCHS = 1200  # 3.84 M env steps, evaluated every MUJOCO_EVAL_EVERY
 
 
 def marginal_u_grid(seeds, epochs=None, env="Ant", methods=None):
     """IBOL alone with u per pair and u shared, at the compare grid's MuJoCo settings, MARGINAL_U_EPOCHS. The
-    u-per-pair runs are the compare grid's IBOL runs (same names and flags), so a compare grid with the same
-    --out or --records and --epochs takes them as finished."""
+    u-shared runs (the preset's default) are the compare grid's IBOL runs (same names and flags), so a compare
+    grid with the same --out or --records and --epochs takes them as finished."""
     pair = compare_grid(seeds, epochs or MARGINAL_U_EPOCHS, env=env, methods=["IBOL"])
     shared = compare_grid(seeds, epochs or MARGINAL_U_EPOCHS, env=env, methods=["IBOL"])
     for r in pair:
-        r.group = r.col = "u per pair (the default)"
+        r.name, r.args = r.name.replace("ibol_", "ibol_u-pair_", 1), [*r.args, "--marginal-u", "pair"]
+        r.group = r.col = "u per pair"
     for r in shared:
-        r.name, r.args = r.name.replace("ibol_", "ibol_u-shared_", 1), [*r.args, "--marginal-u", "shared"]
-        r.group = r.col = "u shared"
+        r.group = r.col = "u shared (the default)"
     return [r for two in zip(pair, shared) for r in two]
 
 
@@ -282,15 +283,19 @@ def sync_records(runs, out: str, records: str, extra=()):
     """--records DIR: a finished run leaves its record in DIR/NAME (metrics.write_record, and command.json: the
     grid's flags it ran with), and a run whose record there has the same flags counts as finished: the record
     is copied into OUT/NAME (an unfinished directory moved aside), so the grid runs only what no record holds
-    and composes from runs and records alike."""
+    and composes from runs and records alike. A run directory carries command.json too, and one whose flags are
+    no longer the grid's (a copy of a record since changed, say) is moved aside rather than composed."""
     for r in runs:
         d, rec = os.path.join(out, r.name), os.path.join(records, r.name)
         command = {"script": r.script, "args": r.args, "epochs": r.epochs, "extra": list(extra)}
+        if metrics.load_json(os.path.join(d, "command.json")) not in (None, command):
+            os.replace(d, f"{d}.stale-{int(time.time())}")
         recorded = metrics.load_json(os.path.join(rec, "command.json")) == command and is_finished(rec, r.epochs)
         if is_finished(d, r.epochs) and not recorded:
             metrics.write_record(d, rec)
-            with open(os.path.join(rec, "command.json"), "w") as f:
-                json.dump(command, f, indent=1)
+            for where in (rec, d):
+                with open(os.path.join(where, "command.json"), "w") as f:
+                    json.dump(command, f, indent=1)
         elif recorded and not is_finished(d, r.epochs):
             if os.path.exists(d):
                 os.replace(d, f"{d}.interrupted-{int(time.time())}")

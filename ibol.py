@@ -103,9 +103,10 @@ class Args:
     """weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's
     heads; torch = PyTorch's default Linear init (default: the env preset, authors on PointEnv
     and with --paper, torch for the small MuJoCo preset)"""
-    marginal_u: Literal["pair", "shared"] = "pair"
+    marginal_u: Optional[Literal["pair", "shared"]] = None
     """u_j for the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code] iod.py:1092);
-    shared = one set of L samples for the whole batch"""
+    shared = one set of L samples for the whole batch (default: the env preset, pair on PointEnv and with
+    --paper, shared for the small MuJoCo preset)"""
     encoder_init_std: float = 0.1
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
@@ -148,20 +149,22 @@ class Args:
 # Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes. The small
 # MuJoCo preset keeps the paper's beta, lambda and EMA normalization at a budget two cores afford, with a
 # larger lr (at the paper's 1e-4 the encoder stayed at the prior) and PyTorch's init (the preset was tuned
-# with it); docs/ibol.md has the runs behind both.
+# with it); docs/ibol.md has the runs behind both. It shares the marginal's u across the batch: on the Ant
+# linearizer, seeds 1-3 to 3.84 M env steps, u per pair put one seed's skills on one line and trailed on the
+# mean from 1.44 M steps on (docs/ablation.md, issue 33); on PointEnv the two do not differ.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
-                     init="torch")
+                     init="torch", marginal_u="shared")
 PRESETS = {
     "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random",
-                     init="authors"),
+                     init="authors", marginal_u="pair"),
     **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors", obs_norm="ema-step")
-       for name in ("Ant", "HalfCheetah")},
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors", obs_norm="ema-step")
-       for name in ("Hopper", "Humanoid")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors", obs_norm="ema-step",
+                  marginal_u="pair") for name in ("Ant", "HalfCheetah")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors", obs_norm="ema-step",
+                  marginal_u="pair") for name in ("Hopper", "Humanoid")},
 }
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 LOG_MIN_STD = math.log(1e-6)  # [code] garage's Gaussian modules: min_std 1e-6 on the encoder's std

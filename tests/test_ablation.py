@@ -285,6 +285,14 @@ def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tm
     third = tmp_path / "machine3"
     ablation.sync_records(runs, str(third), str(records))
     assert sorted(r.name for r in ablation.pending(runs, str(third))) == sorted([missing, changed])
+    # a run directory made under other flags (here: a copy of a record the grid since renamed or migrated) is
+    # moved aside and replaced by the record that says the grid's flags, not composed
+    older = fresh / runs[6].name
+    (older / "metrics.json").write_text(json.dumps({"epoch": 7, "low_bias_mi": -1.0}))  # finished, other figures
+    (older / "command.json").write_text(json.dumps({**command, "extra": ["--marginal-u", "pair"]}))
+    ablation.sync_records(runs[6:7], str(fresh), str(records))
+    assert [p.name.split(".stale-")[0] for p in fresh.glob("*.stale-*")] == [runs[6].name]
+    assert (older / "metrics.json").read_bytes() == (records / runs[6].name / "metrics.json").read_bytes()
 
 
 def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path, monkeypatch):
@@ -311,15 +319,15 @@ def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path
     assert json.loads((records / names[0] / "command.json").read_text())["extra"] == ["--eval-every", "3"]
 
 
-def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_shared_u(tmp_path):
-    """Issue 33: IBOL alone on Ant, u per pair (the compare grid's own IBOL runs, names and flags alike, so a
-    compare grid at the same epochs takes them as finished) against u shared; the curves carry the 1 m cells
-    and the external return, each with its own table."""
+def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_u_per_pair(tmp_path):
+    """Issue 33: IBOL alone on Ant, u shared (the small MuJoCo default: the compare grid's own IBOL runs, names
+    and flags alike, so a compare grid at the same epochs takes them as finished) against u per pair; the
+    curves carry the 1 m cells and the external return, each with its own table."""
     runs = ablation.marginal_u_grid((1, 2))
     compare = ablation.compare_grid((1, 2), epochs=1200, env="Ant", methods=["IBOL"])
-    assert [(r.name, r.args) for r in runs[::2]] == [(r.name, r.args) for r in compare]
-    assert [r.name for r in runs[1::2]] == ["ant_ibol_u-shared_s1", "ant_ibol_u-shared_s2"]
-    assert all(r.args == c.args + ["--marginal-u", "shared"] for r, c in zip(runs[1::2], compare))
+    assert [(r.name, r.args) for r in runs[1::2]] == [(r.name, r.args) for r in compare]
+    assert [r.name for r in runs[::2]] == ["ant_ibol_u-pair_s1", "ant_ibol_u-pair_s2"]
+    assert all(r.args == c.args + ["--marginal-u", "pair"] for r, c in zip(runs[::2], compare))
     assert {r.epochs for r in runs} == {1200}
     assert all(r.args[r.args.index("--eval-every") + 1] == "150" for r in runs)  # 8 points to 3.84 M steps
     for i, r in enumerate(runs):

@@ -97,7 +97,7 @@ def test_every_command_block_runs_on_a_tiny_budget(command, tmp_path, monkeypatc
 # A grid's cut to fewer runs where its runs differ only in flags that other tests cover (the coverage grid's
 # reward x l: tests/test_linearizer.py runs both rewards and every l); the composer then draws the runs it has.
 GRID_RUNS = {"coverage": {"lin_inner_l1_s1", "lin_euclidean_l100_s1"},
-             "marginal-u": {"ant_ibol_u-shared_s1"}}  # its u-per-pair run is the compare grid's IBOL run
+             "marginal-u": {"ant_ibol_u-pair_s1"}}  # its u-shared run is the compare grid's IBOL run
 
 
 def _run_grid(args, out):

@@ -446,10 +446,12 @@ def test_presets_small_and_paper():
     small = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2"))
     assert (small.epochs, small.num_trajectories, small.hidden, small.lr) == (1000, 16, 64, 1e-3)
     assert (small.beta, small.lam, small.obs_norm) == (1e-2, 2.0, "ema")  # appendix I.4, kept
-    assert (small.init, small.marginal_u) == ("torch", "pair")  # the small MuJoCo preset keeps PyTorch's init
+    # the small MuJoCo preset keeps PyTorch's init and shares u (issue 33); PointEnv and --paper draw it per pair
+    assert (small.init, small.marginal_u) == ("torch", "shared")
     paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
     assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr, paper.init) == (10_000, 64, 512, 1e-4, "authors")
     assert paper.obs_norm == "ema-step"  # [code] NormalizedEnvEx per sampling worker
+    assert paper.marginal_u == ibol.resolve_args(ibol.Args(env="PointEnv")).marginal_u == "pair"  # [code] iod.py
     assert (paper.encoder_scale_layer, small.encoder_scale_layer) == ("hidden", "output")  # follows --init
     hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
     assert hopper.num_trajectories == 32
