@@ -122,7 +122,8 @@ def evaluate(z, s, z_range, s_range, bins: int, seed: int = 0) -> dict:
     """The metrics with their chance level, plus the estimator's settings, ready for metrics.json."""
     out = skill_metrics(z, s, z_range, s_range, bins)
     out["chance"] = permutation_baseline(z, s, z_range, s_range, bins, seed=seed)
-    out.update(n=len(z), bins=bins, z_range=[list(r) for r in z_range], s_range=[list(r) for r in s_range])
+    out.update(n=len(z), bins=bins, z_range=[[float(v) for v in r] for r in z_range],  # JSON even from float32 records
+               s_range=[[float(v) for v in r] for r in s_range])
     return out
 
 

@@ -196,6 +196,12 @@ def test_the_cli_pools_a_mujoco_record_as_its_run_and_refuses_a_pointenv_record(
     assert all(np.allclose(full[k], record[k], rtol=1e-6) for k in full)
     with pytest.raises(SystemExit, match="fixed ranges"):
         M._load_samples(str(tmp_path / "fixed"))
+    # the compare grid composes records through the CLI, --json included (the record's ranges are float32)
+    table = tmp_path / "table.json"
+    M.main([str(tmp_path / "min-max of S_T"), str(tmp_path / "run"), "--out", str(tmp_path / "bins.png"),
+            "--json", str(table)])
+    both = json.loads(table.read_text())
+    assert both["min-max of S_T"]["low_bias"]["mi"] == pytest.approx(both["run"]["low_bias"]["mi"], abs=1e-9)
 
 
 def test_cli_missing_samples_is_a_clear_error(tmp_path):
