@@ -178,6 +178,13 @@ def _spans(path):
             if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
 
 
+@lru_cache(maxsize=None)
+def _slugs(path):
+    """The anchors GitHub gives a page's headings: lower case, punctuation dropped, spaces to hyphens."""
+    heads = re.findall(r"^#+ (.+)$", path.read_text(), flags=re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
 def test_every_relative_link_and_image_resolves(page):
     links = LINK.findall(page.read_text())
@@ -188,6 +195,8 @@ def test_every_relative_link_and_image_resolves(page):
         path, _, anchor = target.partition("#")
         resolved = (page.parent / path).resolve()
         assert resolved.exists(), f"{page.name}: {target} does not exist"
+        if resolved.suffix == ".md" and anchor:
+            assert anchor in _slugs(resolved), f"{page.name}: {target}: no such heading in {resolved.name}"
         if resolved.suffix == ".py" and anchor:
             m = re.fullmatch(r"L(\d+)(?:-L(\d+))?", anchor)
             name = re.match(r"`([A-Za-z_][A-Za-z0-9_]*)`", text)  # a function or class name
