@@ -25,7 +25,8 @@ optimizer state, the replay buffer and the random streams, so `--resume` continu
 buffer makes it large: up to 1e6 transitions, about 280 MB on Ant).
 
 Small default for two cores (2 x 256, 800 epochs, 64 SAC steps of 256 per epoch from a replay buffer,
-targets moved every step, goals over the location dims only): python linearizer_sac.py --env Ant
+targets moved every step, goals over the location dims only; Hopper 300 epochs of 512 SAC steps):
+    python linearizer_sac.py --env Ant
 Paper settings (goals over all D dims, 2 x 1024, 4 SAC steps, 1e5 epochs; days on a CPU):
     python linearizer_sac.py --env Ant --paper
 Why the small default departs: the paper's 4 SAC steps per 2000 env steps need its 1e5 epochs, and with
@@ -79,13 +80,13 @@ class Args:
     paper: bool = False
     """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid)"""
     epochs: Optional[int] = None
-    """training epochs (default: 900 small, the paper's count with --paper)"""
+    """training epochs (default: 800 small, 300 on Hopper; the paper's count with --paper)"""
     hidden: Optional[int] = None
     """width of the 2-layer policy and Q networks (default: 256 small, 1024 with --paper)"""
     trajectories: Optional[int] = None
     """trajectories per epoch (appendix I.4: 10, 5 for Humanoid)"""
     grad_steps: Optional[int] = None
-    """SAC gradient steps per epoch (appendix I.4: 4, with --paper; small default 64)"""
+    """SAC gradient steps per epoch (appendix I.4: 4, with --paper; small default 64, 512 on Hopper)"""
     replay_buffer: Optional[bool] = None
     """--replay-buffer True/False: a buffer of --buffer-size with minibatches of --batch-size (small
     default; with --paper [code] all but Ant); without one, full-batch steps on fresh data with
@@ -164,6 +165,10 @@ TERMINATES = {"Humanoid"}
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
 SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
              target_update="step")
+# Hopper's small default takes 8x the SAC steps per epoch for 300 epochs (1.5 M env steps, 1.5e5 steps of
+# 256): with 64 per epoch (one per 78 env steps) it lunged 1.5 m, fell and stayed down at epoch 200; with
+# 512 its goals of opposite sign hop 7 m apart in opposite directions by epoch 100 (docs/linearizer.md).
+SMALL_ENV = {"Hopper": dict(epochs=300, grad_steps=512)}
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
@@ -177,7 +182,7 @@ def resolve_args(args: Args) -> Args:
     runs.check_args(args, "linearizer_sac.py")  # finite floats, a device this machine has
     preset = ENV_PRESETS[args.env]
     sizes = (dict(epochs=preset["paper_epochs"], hidden=1024, grad_steps=4, batch_size=2048, target_update="epoch")
-             if args.paper else SMALL)
+             if args.paper else {**SMALL, **SMALL_ENV.get(args.env, {})})
     for k, v in {**preset, **sizes}.items():
         if hasattr(args, k) and getattr(args, k) is None:
             setattr(args, k, v)

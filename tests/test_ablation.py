@@ -188,7 +188,7 @@ def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path
 
 
 @pytest.mark.parametrize("args, message", [
-    (["compare", "--env", "Hopper"], "--env Hopper: no shipped linearizer in checkpoints/"),
+    (["compare", "--env", "Humanoid"], "--env Humanoid: no shipped linearizer in checkpoints/"),
     (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
     (["ibol", "--env", "Ant"], "--env is for the compare, xyo and init grids"),
     (["downstream", "--tasks", "AntGoal", "HumanoidGoal"], "unknown task HumanoidGoal"),

@@ -7,7 +7,8 @@ import pytest
 
 from conftest import REPO, run
 
-SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2"}
+SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2", "Hopper": "hopper_linearizer.pt2"}
+HELD = {"Ant": 5, "HalfCheetah": 5, "Hopper": 10}  # macro steps each goal is held in the probe (Hopper starts slower)
 
 # Run in a folder holding only pointenv.py and the checkpoint: linearizer_sac.py cannot be imported there.
 PROBE = """
@@ -19,8 +20,8 @@ if __name__ == "__main__":  # the workers are spawned: they import this file
     batch = pointenv.LinearizedBatch(sys.argv[1], sys.argv[2], seed=0, workers=1)
     start = batch.reset(4)[:, 0].copy()
     goals = np.zeros((4, batch.action_space.shape[0]), np.float32)
-    goals[:, 0] = [1, 1, -1, -1]  # +x twice, -x twice, held for 5 macro steps (50 env steps)
-    for _ in range(5):
+    goals[:, 0] = [1, 1, -1, -1]  # +x twice, -x twice, held for sys.argv[3] macro steps
+    for _ in range(int(sys.argv[3])):
         obs = batch.step(goals)
     batch.close()
     print(meta["env"], meta["macro_step"], ",".join(map(str, meta["goal_dims"])), *(obs[:, 0] - start).round(3))
@@ -34,12 +35,12 @@ def test_shipped_linearizer_loads_without_its_script_and_moves_along_its_goal(tm
     shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
     shutil.copy(path, tmp_path / SHIPPED[env])
     (tmp_path / "probe.py").write_text(PROBE)
-    proc = run("probe.py", env, SHIPPED[env], cwd=tmp_path, check=False)
+    proc = run("probe.py", env, SHIPPED[env], str(HELD[env]), cwd=tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr
     name, macro_step, goal_dims, *dx = proc.stdout.split()
     assert name == env and macro_step == "10"
     dx = [float(v) for v in dx]
-    assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 steps
+    assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 (100) steps
 
 
 def test_the_external_return_is_the_sum_of_the_env_rewards_stepped_by_hand():

@@ -86,6 +86,10 @@ def test_presets():
     assert not L.resolve_args(L.Args(env="Hopper", paper=True)).reward_norm
     assert (small.goal_dims, paper.goal_dims, small.target_update, paper.target_update) == ("loc", "all", "step", "epoch")
     assert L.resolve_args(L.Args(env="Ant", reward="euclidean")).goal_dims == "positions"
+    hop, hop_paper = L.resolve_args(L.Args(env="Hopper")), L.resolve_args(L.Args(env="Hopper", paper=True))
+    assert (hop.epochs, hop.grad_steps, hop.batch_size, hop.hidden) == (300, 512, 256, 256)  # Hopper's own budget
+    assert (hop_paper.epochs, hop_paper.grad_steps) == (100_000, 4)  # --paper is the appendix's on every env
+    assert L.resolve_args(L.Args(env="Hopper", grad_steps=64, epochs=800)).grad_steps == 64  # flags still win
     hum = L.resolve_args(L.Args(env="Humanoid", paper=True))
     assert (hum.epochs, hum.trajectories, hum.alive_bonus, hum.goal_prior_beta) == (300_000, 5, 0.03, 1.0)
 
