@@ -165,9 +165,9 @@ TERMINATES = {"Humanoid"}
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
 SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
              target_update="step")
-# Hopper's small default takes 8x the SAC steps per epoch for 300 epochs (1.5 M env steps, 1.5e5 steps of
-# 256): with 64 per epoch (one per 78 env steps) it lunged 1.5 m, fell and stayed down at epoch 200; with
-# 512 its goals of opposite sign hop 7 m apart in opposite directions by epoch 100 (docs/linearizer.md).
+# Hopper's small default takes 8x the SAC steps per epoch, for 300 epochs (1.5 M env steps, 1.5e5 steps of
+# 256): at 64 per epoch (one per 78 env steps) most goals lunge 1-1.6 m and stop, even after 1.5 M env steps;
+# at 512 they travel 7-9 m either way by 0.5 M (docs/linearizer.md, "Hopper").
 SMALL_ENV = {"Hopper": dict(epochs=300, grad_steps=512)}
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
