@@ -175,7 +175,8 @@ def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
     assert [r.group for r in ablation.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
     hopper = ablation.compare_grid((1,), env="Hopper")  # the shipped Hopper linearizer (issue 34)
     assert [r.name for r in hopper] == ["hopper_ibol_s1", "hopper_diayn_s1", "hopper_valor_s1", "hopper_dads_s1"]
-    assert all(r.args[3] == "checkpoints/hopper_linearizer.pt2" and os.path.isfile(os.path.join(ablation.REPO, r.args[3])) for r in hopper)
+    assert {r.args[3] for r in hopper} == {"checkpoints/hopper_linearizer.pt2"}
+    assert os.path.isfile(os.path.join(ablation.REPO, "checkpoints", "hopper_linearizer.pt2"))
 
 
 def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path):

@@ -89,7 +89,8 @@ def test_presets():
     hop, hop_paper = L.resolve_args(L.Args(env="Hopper")), L.resolve_args(L.Args(env="Hopper", paper=True))
     assert (hop.epochs, hop.grad_steps, hop.batch_size, hop.hidden) == (300, 512, 256, 256)  # Hopper's own budget
     assert (hop_paper.epochs, hop_paper.grad_steps) == (100_000, 4)  # --paper is the appendix's on every env
-    assert L.resolve_args(L.Args(env="Hopper", grad_steps=64, epochs=800)).grad_steps == 64  # flags still win
+    flags = L.resolve_args(L.Args(env="Hopper", grad_steps=64, epochs=800))
+    assert (flags.epochs, flags.grad_steps) == (800, 64)  # flags still win over Hopper's preset
     hum = L.resolve_args(L.Args(env="Humanoid", paper=True))
     assert (hum.epochs, hum.trajectories, hum.alive_bonus, hum.goal_prior_beta) == (300_000, 5, 0.03, 1.0)
 
