@@ -173,6 +173,9 @@ LOG_MIN_STD = math.log(1e-6)  # [code] garage's Gaussian modules: min_std 1e-6 o
 # ----------------------------------------------------------------------------------------------------
 # helpers
 fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr, exit status 2
+# what a run saved before these flags existed was trained with: its checkpoint resumes, and its record
+# (grids/migrate.py) matches, as that run (norm_workers acts only with --obs-norm ema-step, added with it)
+OLDER_ARGS = {"init": "torch", "marginal_u": "shared", "encoder_scale_layer": "output", "norm_workers": 8}
 
 
 def resolve_args(args: Args) -> Args:
@@ -614,10 +617,9 @@ def main(args: Args):
     if export_only and not args.resume:
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if args.resume:  # the saved args, with --epochs as the only change
-        try:  # checkpoints from before --init, --marginal-u, --encoder-scale-layer continue as trained
+        try:
             ckpt, args = runs.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
-                                          defaults={"init": "torch", "marginal_u": "shared",
-                                                    "encoder_scale_layer": "output"})
+                                          defaults=OLDER_ARGS)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
         run_dir = os.path.dirname(os.path.abspath(args_path))

@@ -214,30 +214,6 @@ def load_curve(run_dir: str) -> list[dict]:
     return [last[e] for e in sorted(last)]
 
 
-RECORD_SAMPLES = ("z", "s", "z_fixed", "traces", "s_low_range", "external_return")  # what a record keeps
-
-
-def write_record(run_dir: str, record_dir: str):
-    """A finished run's record: the small part of what `evaluate_skills` leaves, tens of KB that a repo can
-    hold, from which the grids' figures compose (args.json, metrics.json, curve.jsonl, machine.json where the
-    grid runner wrote it, and eval_samples.npz with the prior skills' z, S_T and external returns and the
-    fixed skills' traces, in float32; not the low-bias samples, which metrics.json summarizes). Written to a
-    temporary folder, then renamed."""
-    import shutil
-
-    tmp = f"{record_dir}.tmp{os.getpid()}"
-    os.makedirs(tmp)
-    for name in ("args.json", "metrics.json", "curve.jsonl", "machine.json"):
-        if os.path.exists(os.path.join(run_dir, name)):
-            shutil.copyfile(os.path.join(run_dir, name), os.path.join(tmp, name))
-    samples, _ = load_run(run_dir)
-    np.savez_compressed(os.path.join(tmp, "eval_samples.npz"), **{
-        k: (v.astype(np.float32) if v.dtype.kind == "f" else v) for k, v in samples.items() if k in RECORD_SAMPLES})
-    if os.path.exists(record_dir):
-        shutil.rmtree(record_dir)
-    os.replace(tmp, record_dir)
-
-
 def metrics_epoch(run_dir: str):
     """The epoch of the run's last metrics.json, or None (no file yet, or an unreadable one)."""
     m = load_metrics(run_dir)
@@ -374,7 +350,7 @@ def plot_traces(traces, z_fixed, finals, z_finals, loc_range, result, path, titl
 # ----------------------------------------------------------------------------------------------------
 # CLI: compare runs
 def _load_samples(run_dir: str) -> dict:
-    """The samples the CLI pools. A record (`write_record`) keeps no low-bias samples: without fixed ranges
+    """The samples the CLI pools. A record (grids/records.py) keeps no low-bias samples: without fixed ranges
     (MuJoCo) they are the prior samples themselves, and a PointEnv record cannot give them."""
     path = os.path.join(run_dir, "eval_samples.npz")
     try:

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 import ablation
+from grids import cells as G
+from grids import figures, local, records
 from conftest import run
 
 TINY = ["--epochs", "1", "--seeds", "1", "--workers", "2",
@@ -14,7 +16,7 @@ TINY = ["--epochs", "1", "--seeds", "1", "--workers", "2",
 
 
 def test_ibol_grid_is_figure_8():
-    runs = ablation.ibol_grid((1,))
+    runs = G.ibol_grid((1,))
     assert len(runs) == 12 and {r.script for r in runs} == {"ibol.py"}
     cells = {(r.row, r.col): r.args for r in runs}
     assert cells[("lambda = 1.5", "beta = 0.225")] == ["--env", "PointEnv", "--beta", "0.225", "--lam", "1.5",
@@ -25,7 +27,7 @@ def test_ibol_grid_is_figure_8():
 
 
 def test_baselines_grid_is_figure_9():
-    runs = {r.name: r for r in ablation.baselines_grid((2,))}
+    runs = {r.name: r for r in G.baselines_grid((2,))}
     assert len(runs) == 11  # DIAYN and DADS x 4, VALOR x 3 (no automatic entropy for VPG)
     assert runs["dads_alpha10_s2"].args == ["--env", "PointEnv", "--alpha", "10.0", "--no-autotune", "--seed", "2"]
     assert runs["diayn_alpha0.1_s2"].args == ["--env", "PointEnv", "--alpha", "0.1", "--no-autotune", "--seed", "2"]
@@ -35,23 +37,23 @@ def test_baselines_grid_is_figure_9():
 
 
 def test_compare_and_coverage_grids():
-    runs = ablation.compare_grid((1, 2, 3))
-    assert len(runs) == 12 and {r.epochs for r in runs} == {ablation.COMPARE_EPOCHS}
+    runs = G.compare_grid((1, 2, 3))
+    assert len(runs) == 12 and {r.epochs for r in runs} == {G.COMPARE_EPOCHS}
     assert {r.group for r in runs} == {"IBOL", "DIAYN", "VALOR", "DADS"}
-    cov = ablation.coverage_grid((1,))
+    cov = G.coverage_grid((1,))
     assert sorted((r.args[3], r.args[5]) for r in cov) == sorted(
         (rw, l) for rw in ("inner", "euclidean") for l in ("1", "10", "100"))
 
 
 def test_init_grid_and_the_compare_grid_evaluate_for_learning_curves():
-    runs = ablation.init_grid((1, 2))
+    runs = G.init_grid((1, 2))
     assert len(runs) == 6 and {r.epochs for r in runs} == {600}
     flags = {r.group: r.args[r.args.index("--init"):] for r in runs if r.name.endswith("_s1")}
     assert flags == {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],
                      "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
                      "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}
     assert all(r.args[r.args.index("--eval-every") + 1] == "100" for r in runs)
-    compare = ablation.compare_grid((1,), epochs=300)
+    compare = G.compare_grid((1,), epochs=300)
     assert all(r.args[r.args.index("--eval-every") + 1] == "30" for r in compare)
 
 
@@ -64,14 +66,14 @@ def fake_curve(d, points, seed):
 
 
 def test_curve_composer_averages_seeds_at_each_evaluation(tmp_path):
-    runs = ablation.compare_grid((1, 2), epochs=20)
+    runs = G.compare_grid((1, 2), epochs=20)
     for i, r in enumerate(runs):
         fake_run(tmp_path / r.name, epoch=20, seed=i)
         fake_curve(tmp_path / r.name, [(10, 1.0), (20, 1.5)], seed=int(r.name[-1]) - 1)  # seeds 1, 2: +0, +1
     with open(tmp_path / runs[0].name / "curve.jsonl", "a") as f:  # a resumed run repeats epoch 20: last wins
         f.write(json.dumps({"epoch": 20, "env_steps": 64000, "train_seconds": 2.0, "low_bias_mi": 1.7,
                             "low_bias_chance": 0.01}) + "\n")
-    ablation.compose("compare", runs, str(tmp_path))
+    figures.compose("compare", runs, str(tmp_path))
     assert os.path.getsize(tmp_path / "compare_curves.png") > 10_000
     rows = (tmp_path / "compare_curves.md").read_text().splitlines()
     (row10,) = [r for r in rows if r.startswith("| 10 | 32000 |")]
@@ -94,11 +96,11 @@ def fake_run(d, epoch, seed=0):
 
 
 def test_resume_rule_skips_finished_and_moves_unfinished_aside(tmp_path):
-    runs = ablation.compare_grid((1,), epochs=7)
+    runs = G.compare_grid((1,), epochs=7)
     fake_run(tmp_path / runs[0].name, epoch=7)  # finished
     fake_run(tmp_path / runs[1].name, epoch=3)  # interrupted after an intermediate evaluation
     os.makedirs(tmp_path / runs[2].name)  # interrupted before any evaluation
-    todo = ablation.pending(runs, str(tmp_path))
+    todo = local.pending(runs, str(tmp_path))
     assert [r.name for r in todo] == [r.name for r in runs[1:]]
     assert (tmp_path / runs[0].name / "metrics.json").exists()
     moved = sorted(p.name for p in tmp_path.iterdir() if ".interrupted-" in p.name)
@@ -106,26 +108,26 @@ def test_resume_rule_skips_finished_and_moves_unfinished_aside(tmp_path):
 
 
 def test_trace_composer_on_fabricated_runs(tmp_path):
-    runs = ablation.ibol_grid((1,), epochs=5)
+    runs = G.ibol_grid((1,), epochs=5)
     for i, r in enumerate(runs[:5]):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
     fake_curve(tmp_path / runs[0].name, [(2, 0.5), (120, 1.25)], seed=0)
-    (tmp_path / runs[0].name / "machine.json").write_text(json.dumps({"cpu_capability": "AVX512"}))
-    path = ablation.compose("ibol", runs, str(tmp_path))
+    (tmp_path / runs[0].name / "provenance.json").write_text(json.dumps({"machine": {"cpu_capability": "AVX512"}}))
+    path = figures.compose("ibol", runs, str(tmp_path))
     assert path.endswith("ibol_traces.png") and os.path.getsize(path) > 10_000
     rows = (tmp_path / "ibol_table.md").read_text().splitlines()
     std = np.load(tmp_path / runs[0].name / "eval_samples.npz")["s"].std(0)  # z * 0.5 of fake_run
     assert f"| lambda = 1.5 | beta = 0.225 | 1.250 (0.030) | 0.750 (0.020) | 0.500 (0.010) | " \
            f"({std[0]:.2f}, {std[1]:.2f}) | 2: 0.500, 120: 1.250 | 12 | AVX512 |" in rows  # 120 * 0.1 s
-    assert rows[-11].endswith("|  | not recorded |")  # the next cell: no curve, no machine.json
+    assert rows[-11].endswith("|  | not recorded |")  # the next cell: no curve, no provenance.json
     assert sum("| not run |" in row for row in rows) == 7  # the 7 cells without a run
 
 
 def test_compare_composer_table_has_mean_and_std_over_seeds(tmp_path):
-    runs = ablation.compare_grid((1, 2), epochs=5)
+    runs = G.compare_grid((1, 2), epochs=5)
     for i, r in enumerate(runs):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
-    ablation.compose("compare", runs, str(tmp_path))
+    figures.compose("compare", runs, str(tmp_path))
     table = (tmp_path / "compare_table.md").read_text()
     assert "| IBOL | 2 |" in table and "±" in table and (tmp_path / "compare_vs_bins.png").exists()
     pooled = json.loads((tmp_path / "compare_pooled.json").read_text())
@@ -138,33 +140,33 @@ def test_interrupted_grid_reruns_only_the_unfinished_runs(tmp_path):
     proc = run("ablation.py", *grid, cwd=tmp_path)
     assert "2 to run" in proc.stdout and "composed" in proc.stdout
     names = ["ibol_s1", "valor_s1"]
-    assert all(ablation.is_finished(str(out / n), 1) for n in names)
+    assert all(local.is_finished(str(out / n), 1) for n in names)
     import torch
 
-    assert json.loads((out / "ibol_s1" / "machine.json").read_text())["cpu_capability"] == \
+    assert json.loads((out / "ibol_s1" / "provenance.json").read_text())["machine"]["cpu_capability"] == \
         torch.backends.cpu.get_cpu_capability()  # the machine that finished the run, for its records
     before = {n: os.path.getmtime(out / n / "metrics.json") for n in names}
     os.remove(out / "valor_s1" / "metrics.json")  # as if killed before its evaluation
     proc = run("ablation.py", *grid, cwd=tmp_path)
     assert "1 already finished, 1 to run" in proc.stdout and "valor_s1: done" in proc.stdout
     assert all(os.path.getmtime(out / n / "metrics.json") == before[n] for n in names if n != "valor_s1")
-    assert ablation.is_finished(str(out / "valor_s1"), 1)
+    assert local.is_finished(str(out / "valor_s1"), 1)
     assert len(list(out.glob("valor_s1.interrupted-*"))) == 1
 
 
 def test_an_interrupted_run_with_a_checkpoint_resumes_instead_of_moving_aside(tmp_path):
     import torch
 
-    runs = ablation.compare_grid((1,), epochs=7)
+    runs = G.compare_grid((1,), epochs=7)
     fake_run(tmp_path / runs[0].name, epoch=3)
     torch.save({"epoch": 5}, tmp_path / runs[0].name / "checkpoint.pt")
-    todo = ablation.pending(runs[:1], str(tmp_path))
+    todo = local.pending(runs[:1], str(tmp_path))
     assert todo[0].resume and (tmp_path / runs[0].name).exists()
     assert todo[0].command("d", 1) == ["ibol.py", "--resume", os.path.join("d", "checkpoint.pt"), "--epochs", "7"]
 
 
 def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
-    runs = ablation.compare_grid((1, 2), env="Ant")
+    runs = G.compare_grid((1, 2), env="Ant")
     assert len(runs) == 8 and {r.epochs for r in runs} == {300}  # x 16 trajectories x 200 steps for all
     for r in runs:
         assert r.args[:6] == ["--env", "Ant", "--linearizer", "checkpoints/ant_linearizer.pt2", "--workers", "1"]
@@ -172,29 +174,29 @@ def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
     assert [r.col for r in runs[:4]] == ["IBOL", "DIAYN-L", "VALOR-L", "DADS-L"]
     costs = [r.cost for r in runs[:4]]  # the local runner starts the costliest first: DADS, DIAYN, VALOR, IBOL
     assert sorted(costs, reverse=True) == [costs[3], costs[1], costs[2], costs[0]]
-    assert [r.group for r in ablation.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
-    hopper = ablation.compare_grid((1,), env="Hopper")  # the shipped Hopper linearizer (issue 34)
+    assert [r.group for r in G.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
+    hopper = G.compare_grid((1,), env="Hopper")  # the shipped Hopper linearizer (issue 34)
     assert [r.name for r in hopper] == ["hopper_ibol_s1", "hopper_diayn_s1", "hopper_valor_s1", "hopper_dads_s1"]
     assert {r.args[3] for r in hopper} == {"checkpoints/hopper_linearizer.pt2"}
-    assert os.path.isfile(os.path.join(ablation.REPO, "checkpoints", "hopper_linearizer.pt2"))
+    assert os.path.isfile(os.path.join(G.REPO, "checkpoints", "hopper_linearizer.pt2"))
 
 
 def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path):
-    runs = ablation.compare_grid((1,), epochs=5, env="Ant")
+    runs = G.compare_grid((1,), epochs=5, env="Ant")
     for i, r in enumerate(runs):
         fake_run(tmp_path / r.name, epoch=5, seed=i)
         with np.load(tmp_path / r.name / "eval_samples.npz") as f:
             data = dict(f)
         np.savez(tmp_path / r.name / "eval_samples.npz", **data, external_return=data["z"][:, 0] * (i + 1))
-    path = ablation.compose_returns(runs, str(tmp_path), str(tmp_path / "returns.png"))
+    path = figures.compose_returns(runs, str(tmp_path), str(tmp_path / "returns.png"))
     assert path and os.path.getsize(path) > 10_000
-    assert ablation.compose_returns(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
+    assert figures.compose_returns(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
 
 
 @pytest.mark.parametrize("args, message", [
     (["compare", "--env", "Humanoid"], "--env Humanoid: no shipped linearizer in checkpoints/"),
     (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
-    (["ibol", "--env", "Ant"], "--env is for the compare, xyo and init grids"),
+    (["ibol", "--env", "Ant"], "--env is for the compare, xyo, init, marginal-u grids"),
     (["downstream", "--tasks", "AntGoal", "HumanoidGoal"], "unknown task HumanoidGoal"),
     (["compare", "--tasks", "AntGoal"], "--tasks is for the downstream grid"),
 ])
@@ -205,14 +207,14 @@ def test_bad_compare_input_is_one_line(tmp_path, args, message):
 
 
 def test_the_xyo_grid_is_figure_7():
-    runs = ablation.xyo_grid((1,))
+    runs = G.xyo_grid((1,))
     assert [r.col for r in runs] == ["DIAYN-XYO", "VALOR-XYO", "DADS-XYO"]
     assert all(r.args[-1] == "--xyo" and "checkpoints/ant_linearizer.pt2" in r.args for r in runs)
     assert [r.name for r in runs] == ["ant_diayn_xyo_s1", "ant_valor_xyo_s1", "ant_dads_xyo_s1"]
 
 
 def test_downstream_grid_pairs_each_seed_with_that_seeds_skills_and_composes_curves(tmp_path):
-    runs = ablation.downstream_grid((1, 2), epochs=20, skills_from=str(tmp_path / "skills"))
+    runs = G.downstream_grid((1, 2), epochs=20, skills_from=str(tmp_path / "skills"))
     assert len(runs) == 2 * 3 * 6 and {r.epochs for r in runs} == {20}
     ibol = next(r for r in runs if r.name == "cheetahgoal_ibol_s2")
     assert ibol.needs == str(tmp_path / "skills" / "compare_HalfCheetah" / "halfcheetah_ibol_s2" / "skill_policy.pt2")
@@ -231,47 +233,57 @@ def test_downstream_grid_pairs_each_seed_with_that_seeds_skills_and_composes_cur
                                     "final_distance": 50 - e}) + "\n")
         (d / "metrics.json").write_text(json.dumps({"epoch": 20, "smoothed_return": -40.0 + i % 6 + r.args.count("2"),
                                                     "smoothed_final_distance": 30.0, "smooth_epochs": 20}))
-    path = ablation.compose_downstream(runs, str(tmp_path / "out"), str(tmp_path / "down.png"))
+    path = figures.compose_downstream(runs, str(tmp_path / "out"), str(tmp_path / "down.png"))
     assert path and os.path.getsize(path) > 10_000
     table = (tmp_path / "down.md").read_text().splitlines()
     assert len(table) == 2 + 3 * 6 and "| AntGoal | IBOL | " in table[2] and "| 2 | 20 |" in table[2]
-    assert ablation.compose_downstream(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
+    assert figures.compose_downstream(runs, str(tmp_path / "none"), str(tmp_path / "x.png")) is None
 
 
 def test_downstream_grid_leaves_out_runs_whose_skills_are_missing(tmp_path):
     proc = run("ablation.py", "downstream", "--seeds", "1", "--skills-from", "nowhere", "--dry-run", cwd=tmp_path)
-    assert "left out 15 runs whose skills are missing" in proc.stdout
+    assert "left out 15 cells whose skills are missing" in proc.stdout
     assert [line.split()[3] for line in proc.stdout.splitlines()[1:]] == ["AntGoal", "AntMultiGoals", "CheetahGoal"]
 
 
 def test_downstream_grid_runs_only_the_tasks_asked_for(tmp_path):
     proc = run("ablation.py", "downstream", "--seeds", "1", "2", "--tasks", "CheetahGoal", "--skills-from", "nowhere",
                "--dry-run", cwd=tmp_path)
-    assert "left out 10 runs whose skills are missing" in proc.stdout
+    assert "left out 10 cells whose skills are missing" in proc.stdout
     commands = proc.stdout.splitlines()[1:]
     assert [c.split()[3] for c in commands] == ["CheetahGoal", "CheetahGoal"]  # the goal-space runs, seeds 1, 2
 
 
+def fake_args(d, cell, threads=1, extra=()):
+    """args.json as the cell's script writes it: the arguments it resolves from the cell's flags."""
+    (d / "args.json").write_text(json.dumps({**records.resolved(cell, threads, extra), "run_dir": str(d)}))
+
+
 def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tmp_path, monkeypatch):
-    """Issue 32: --records DIR keeps each finished run's small record (tens of KB: no checkpoint, no TensorBoard,
-    no low-bias samples); another checkout that has the records and not the runs composes the same figure
-    without running anything, and a cell whose record is missing (or was made with other flags) is the only
-    one left to run."""
-    monkeypatch.setattr(ablation.STOP, "install", lambda: None)
-    runs = ablation.ibol_grid((1,), epochs=7)
-    first, records = tmp_path / "machine1", tmp_path / "records"
+    """--records DIR keeps each finished run's small record (tens of KB: no checkpoint, no TensorBoard, no
+    low-bias samples) with what made it; another checkout that has the records and not the runs composes the
+    same figure without running anything, and a cell whose record is missing, stale (made with other
+    arguments than the cell resolves today) or unreadable is the only one left to run, each named."""
+    monkeypatch.setattr(local.STOP, "install", lambda: None)
+    runs = G.ibol_grid((1,), epochs=7)
+    first, recs = tmp_path / "machine1", tmp_path / "records"
     for i, r in enumerate(runs):
         fake_run(first / r.name, epoch=7, seed=i)
         fake_curve(first / r.name, [(7, 1.0)], seed=i)
+        fake_args(first / r.name, r)
+        records.write_provenance(str(first / r.name), r, {"cpu_capability": "AVX2", "torch": "x"}, {})
         (first / r.name / "checkpoint.pt").write_bytes(b"x" * 100_000)  # never part of a record
-    (first / runs[0].name / "machine.json").write_text(json.dumps({"cpu_capability": "AVX2"}))
-    grid = ["ibol", "--epochs", "7", "--records", str(records)]
+    grid = ["ibol", "--epochs", "7", "--records", str(recs)]
     ablation.main([*grid, "--out", str(first), "--compose-only"])
-    for i, r in enumerate(runs):
-        assert sorted(os.listdir(records / r.name)) == ["command.json", "curve.jsonl", "eval_samples.npz",
-                                                        *(["machine.json"] if i == 0 else []), "metrics.json"]
-        assert sum(f.stat().st_size for f in (records / r.name).iterdir()) < 20_000
-    with np.load(records / runs[0].name / "eval_samples.npz") as f:
+    for r in runs:
+        assert sorted(os.listdir(recs / r.name)) == ["args.json", "command.json", "curve.jsonl", "eval_samples.npz",
+                                                     "metrics.json", "provenance.json"]
+        assert sum(f.stat().st_size for f in (recs / r.name).iterdir()) < 20_000
+        args = json.loads((recs / r.name / "args.json").read_text())
+        assert args["run_dir"] == os.path.join("..", "..", "machine1", r.name)  # relative to the record
+    prov = json.loads((recs / runs[0].name / "provenance.json").read_text())
+    assert prov["machine"]["cpu_capability"] == "AVX2" and prov["script"] == "ibol.py" and "commit" in prov["code"]
+    with np.load(recs / runs[0].name / "eval_samples.npz") as f:
         assert "z_low" not in f.files and f["traces"].dtype == np.float32
     fresh = tmp_path / "machine2"  # a fresh clone: the records, no runs
     assert ablation.main([*grid, "--out", str(fresh)]) == runs  # nothing to run: 12 from records
@@ -280,55 +292,107 @@ def test_records_let_a_fresh_checkout_compose_and_rerun_only_the_missing_cell(tm
     for r in runs:
         np.testing.assert_allclose(np.load(fresh / r.name / "eval_samples.npz")["traces"],
                                    np.load(first / r.name / "eval_samples.npz")["traces"], rtol=1e-6)
-    missing, changed = runs[3].name, runs[5].name
+    missing, changed, broken = runs[3].name, runs[5].name, runs[7].name
     import shutil
 
-    shutil.rmtree(records / missing)
-    command = json.loads((records / changed / "command.json").read_text())
-    (records / changed / "command.json").write_text(json.dumps({**command, "extra": ["--lr", "1e-3"]}))
+    shutil.rmtree(recs / missing)
+    args = json.loads((recs / changed / "args.json").read_text())
+    (recs / changed / "args.json").write_text(json.dumps({**args, "lr": 0.01}))  # made under another default
+    (recs / broken / "metrics.json").write_text("{not json")
     third = tmp_path / "machine3"
-    ablation.sync_records(runs, str(third), str(records))
-    assert sorted(r.name for r in ablation.pending(runs, str(third))) == sorted([missing, changed])
-    # a run directory made under other flags (here: a copy of a record the grid since renamed or migrated) is
-    # moved aside and replaced by the record that says the grid's flags, not composed
+    seen = records.sync(runs, str(third), str(recs), threads=1)
+    assert (seen["missing"], seen["stale"], seen["unreadable"]) == ([missing], [changed], [broken])
+    assert sorted(r.name for r in local.pending(runs, str(third))) == sorted([missing, changed, broken])
+    # a run directory made with other arguments (here: a copy of a record made under another default) is
+    # moved aside, with a line naming the field, and replaced by the matching record, never composed
     older = fresh / runs[6].name
     (older / "metrics.json").write_text(json.dumps({"epoch": 7, "low_bias_mi": -1.0}))  # finished, other figures
-    (older / "command.json").write_text(json.dumps({**command, "extra": ["--marginal-u", "pair"]}))
-    ablation.sync_records(runs[6:7], str(fresh), str(records))
+    args = json.loads((older / "args.json").read_text())
+    (older / "args.json").write_text(json.dumps({**args, "marginal_u": "shared"}))
+    records.sync(runs[6:7], str(fresh), str(recs), threads=1)
     assert [p.name.split(".stale-")[0] for p in fresh.glob("*.stale-*")] == [runs[6].name]
-    assert (older / "metrics.json").read_bytes() == (records / runs[6].name / "metrics.json").read_bytes()
+    assert (older / "metrics.json").read_bytes() == (recs / runs[6].name / "metrics.json").read_bytes()
+
+
+def test_compose_only_says_what_it_did_with_the_records(tmp_path):
+    """--compose-only with records made at another --epochs: one line says none matched and why, per record."""
+    runs = G.ibol_grid((1,), epochs=7)[:1]
+    d = tmp_path / "out" / runs[0].name
+    fake_run(d, epoch=7)
+    fake_args(d, runs[0])
+    records.write_record(str(d), str(tmp_path / "records" / runs[0].name), {})
+    proc = run("ablation.py", "ibol", "--records", tmp_path / "records", "--out", tmp_path / "o", "--compose-only",
+               cwd=tmp_path)
+    assert f"records {tmp_path / 'records'}: 0 of 12 cells match a record (finished), 1 stale" in proc.stdout
+    assert f"{runs[0].name}: stale record (epochs is 7 in the record, 800 now; " in proc.stdout
+
+
+def test_a_stale_input_file_is_named(tmp_path):
+    """A record's input (the linearizer) is matched by content: another file at the same path makes it stale."""
+    cell = G.compare_grid((1,), epochs=3, env="Ant", methods=["IBOL"])[0]
+    d = tmp_path / "run"
+    fake_run(d, epoch=3)
+    fake_args(d, cell)
+    lin = os.path.join(G.REPO, "checkpoints", "ant_linearizer.pt2")
+    records.write_provenance(str(d), cell, records.machine(), records.inputs_of({"linearizer": lin}, G.REPO))
+    assert records.differences(records.resolved(cell, 1), str(d)) == []
+    prov = json.loads((d / "provenance.json").read_text())
+    prov["inputs"]["linearizer"]["sha256"] = "0" * 64
+    (d / "provenance.json").write_text(json.dumps(prov))
+    (diff,) = records.differences(records.resolved(cell, 1), str(d))
+    assert diff.startswith("linearizer checkpoints/ant_linearizer.pt2 has other content than the record's input")
+
+
+def test_the_shipped_records_match_their_grids():
+    """Every record in records/ has provenance.json and matches the cell its command.json resolves to today,
+    but the four x10-placement cells made at ibol.py's old --eval-every (docs/ablation.md)."""
+    from grids import migrate
+
+    found, stale = migrate.main([os.path.join(G.REPO, "records"), "--check"])
+    assert len(found) == 50 and all(os.path.isfile(os.path.join(r, "provenance.json")) for r in found)
+    assert all(not os.path.exists(os.path.join(r, "machine.json")) for r in found)
+    assert sorted(os.path.basename(os.path.dirname(r)) for r in stale) == ["ibol_5000_x10output"] * 4
+    assert all(d == ["eval_every is 800 in the record, 1000 now"] for d in stale.values())
+    text = "".join(open(os.path.join(r, f)).read() for r in found for f in ("args.json", "provenance.json"))
+    assert "/work/" not in text and "/tmp/" not in text and "note" not in text  # no machine paths, no notes
 
 
 def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path, monkeypatch):
-    """Issue 32: the record of a run is written when the run ends, not when the grid does, so a grid that
-    loses its machine mid-way keeps (and can commit) every run it finished. A failed run leaves none."""
-    runs = ablation.ibol_grid((1,), epochs=7)[:3]
-    out, records = tmp_path / "g", tmp_path / "records"
+    """The record of a run is written when the run ends, not when the grid does, so a grid that loses its
+    machine mid-way keeps (and can commit) every run it finished. A failed run leaves none."""
+    runs = G.ibol_grid((1,), epochs=7)[:3]
+    out, recs = tmp_path / "g", tmp_path / "records"
     os.makedirs(out)
     seen = []
+    extra = ["--eval-every", "3"]
 
-    def fake_one(run, out_, threads, extra):
-        seen.append(sorted(os.listdir(records)) if records.exists() else [])
-        if run.name == runs[2].name:
-            return run.name, 1, 0.0  # a failed run
-        fake_run(os.path.join(out_, run.name), epoch=7)
-        fake_curve(os.path.join(out_, run.name), [(7, 1.0)], seed=0)
-        return run.name, 0, 0.0
+    def fake_one(run_, out_, threads, extra_):
+        seen.append(sorted(os.listdir(recs)) if recs.exists() else [])
+        if run_.name == runs[2].name:
+            return run_.name, 1, 0.0  # a failed run
+        fake_run(os.path.join(out_, run_.name), epoch=7)
+        fake_curve(os.path.join(out_, run_.name), [(7, 1.0)], seed=0)
+        fake_args(out / run_.name, run_, extra=extra)
+        return run_.name, 0, 0.0
 
-    monkeypatch.setattr(ablation, "run_one_local", fake_one)
-    ablation.run_local(runs, str(out), workers=1, threads=1, extra=["--eval-every", "3"], records=str(records))
+    def finished(cell, machine, inputs):
+        records.write_provenance(str(out / cell.name), cell, machine, inputs)
+        records.sync([cell], str(out), str(recs), 1, extra)
+
+    monkeypatch.setattr(local, "run_one_local", fake_one)
+    local.LocalExecutor(1).run(runs, str(out), 1, extra, finished)
     names = [r.name for r in sorted(runs, key=lambda r: -r.cost * r.epochs)]
     assert seen == [[], names[:1], sorted(names[:2])]  # each run started after the previous run's record
-    assert sorted(os.listdir(records)) == sorted(names[:2])
-    assert json.loads((records / names[0] / "command.json").read_text())["extra"] == ["--eval-every", "3"]
+    assert sorted(os.listdir(recs)) == sorted(names[:2])
+    assert json.loads((recs / names[0] / "command.json").read_text())["extra"] == extra
 
 
 def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_u_per_pair(tmp_path):
     """Issue 33: IBOL alone on Ant, u shared (the small MuJoCo default: the compare grid's own IBOL runs, names
     and flags alike, so a compare grid at the same epochs takes them as finished) against u per pair; the
     curves carry the 1 m cells and the external return, each with its own table."""
-    runs = ablation.marginal_u_grid((1, 2))
-    compare = ablation.compare_grid((1, 2), epochs=1200, env="Ant", methods=["IBOL"])
+    runs = G.marginal_u_grid((1, 2))
+    compare = G.compare_grid((1, 2), epochs=1200, env="Ant", methods=["IBOL"])
     assert [(r.name, r.args) for r in runs[1::2]] == [(r.name, r.args) for r in compare]
     assert [r.name for r in runs[::2]] == ["ant_ibol_u-pair_s1", "ant_ibol_u-pair_s2"]
     assert all(r.args == c.args + ["--marginal-u", "pair"] for r, c in zip(runs[::2], compare))
@@ -342,7 +406,7 @@ def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_u_per_pair(t
                 f.write(json.dumps({"epoch": epoch, "env_steps": epoch * 3200, "train_seconds": 60.0 * seed,
                                     "low_bias_mi": 1.0 + i, "low_bias_chance": 0.4,
                                     "visited_cells_1m": 100 * seed + epoch, "external_return": -10.0 * i}) + "\n")
-    assert ablation.compose("marginal-u", runs, str(tmp_path)).endswith("marginal-u_curves.png")
+    assert figures.compose("marginal-u", runs, str(tmp_path)).endswith("marginal-u_curves.png")
     assert (tmp_path / "marginal-u_traces.png").exists()
     text = (tmp_path / "marginal-u_curves.md").read_text()
     assert "| 150 | 480000 | 2.000 ± 1.000 (0.400), 1.5 | 3.000 ± 1.000 (0.400), 1.5 |" in text  # runs 0, 2 | 1, 3

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import metrics as M
+from grids import records
 from conftest import run
 
 K = 8
@@ -180,7 +181,7 @@ def test_the_bin_sweep_of_two_methods_on_two_seeds_colours_by_method(tmp_path):
 
 
 def test_the_cli_pools_a_mujoco_record_as_its_run_and_refuses_a_pointenv_record(tmp_path):
-    """A record (metrics.write_record) keeps no low-bias samples: on MuJoCo (min-max ranges) they are the prior
+    """A record (grids/records.py write_record) keeps no low-bias samples: on MuJoCo (min-max ranges) they are the prior
     samples themselves, so the CLI gives the run's own figures; a PointEnv record is one clear line."""
     import json
 
@@ -190,7 +191,7 @@ def test_the_cli_pools_a_mujoco_record_as_its_run_and_refuses_a_pointenv_record(
              traces=np.zeros((3, 5, 2)), z_fixed=np.zeros((3, 2)))
     for ranges in ("min-max of S_T", "fixed"):
         (tmp_path / "run" / "metrics.json").write_text(json.dumps({"epoch": 1, "low_bias_ranges": ranges}))
-        M.write_record(str(tmp_path / "run"), str(tmp_path / ranges))
+        records.write_record(str(tmp_path / "run"), str(tmp_path / ranges))
     assert "z_low" not in np.load(tmp_path / "min-max of S_T" / "eval_samples.npz").files
     full, record = M._load_samples(str(tmp_path / "run")), M._load_samples(str(tmp_path / "min-max of S_T"))
     assert all(np.allclose(full[k], record[k], rtol=1e-6) for k in full)

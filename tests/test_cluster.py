@@ -1,0 +1,201 @@
+"""The Ray executor (ablation.py --ray) on a real two-node Ray cluster on this machine: a head and a second
+`ray start --address` node, each with one CPU, inside a network namespace of the test's own (loopback only:
+Ray would otherwise swap 127.0.0.1 for the machine's interface address), with an auth token under the test's
+own HOME. Skipped, with the reason, where Ray is not installed or no namespace can be made."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -r requirements-cluster.txt)")
+
+REPO = Path(__file__).resolve().parent.parent
+# two IBOL cells on PointEnv, small enough to take seconds, long enough to be caught mid-cell; a checkpoint
+# every 10 epochs (--checkpoint-every does not change a run's numbers: records match without it)
+CELLS = ["compare", "--methods", "IBOL", "DIAYN", "--seeds", "1", "--epochs", "60", "--threads", "1",
+         "--extra", "--num-trajectories 8 --eval-trajectories 16 --checkpoint-every 10"]
+HEALTH = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "2",
+          "RAY_health_check_timeout_ms": "500", "RAY_health_check_initial_delay_ms": "0",
+          "RAY_USAGE_STATS_ENABLED": "0"}
+
+
+class Cluster:
+    def __init__(self, ns: str, home: str):
+        self.ns, self.env = ns, {**os.environ, "HOME": home, **HEALTH}
+        self.env.pop("PYTHONPATH", None)
+        self.address, self.worker_port = "127.0.0.1:6380", 23111
+
+    def sh(self, *cmd, check=True, **kw):
+        return subprocess.run(["ip", "netns", "exec", self.ns, *cmd], env=self.env, capture_output=True, text=True,
+                              check=check, timeout=120, **kw)
+
+    def popen(self, *cmd, **kw):
+        return subprocess.Popen(["ip", "netns", "exec", self.ns, *cmd], env=self.env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, **kw)
+
+    def start_worker(self):
+        self.sh("ray", "start", "--address", self.address, "--node-ip-address", "127.0.0.1", "--num-cpus", "1",
+                "--node-manager-port", str(self.worker_port), "--disable-usage-stats")
+
+    def raylet(self, port: int):
+        """(pid, node id) of the raylet serving --node-manager-port `port`."""
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if args and args[0].endswith(b"raylet") and f"--node_manager_port={port}".encode() in args:
+                node = next(a for a in args if a.startswith(b"--node_id=")).split(b"=", 1)[1].decode()
+                return int(pid), node
+        return None, None
+
+    def ablation(self, *args, cwd):
+        return self.popen(sys.executable, str(REPO / "ablation.py"), *map(str, args), "--ray", self.address, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("a network namespace needs root and iproute2's ip")
+    ns = f"ibolray{os.getpid()}"
+    if subprocess.run(["ip", "netns", "add", ns], capture_output=True).returncode != 0:
+        pytest.skip("cannot make a network namespace here (ip netns add failed)")
+    home = tempfile.mkdtemp(prefix="rayhome")
+    c = Cluster(ns, home)
+    try:
+        c.sh("ip", "link", "set", "lo", "up")
+        c.sh("ray", "get-auth-token", "--generate")  # the token lives in HOME/.ray: this test's own
+        c.sh("ray", "start", "--head", "--node-ip-address", "127.0.0.1", "--port", "6380", "--num-cpus", "1",
+             "--include-dashboard", "false", "--disable-usage-stats")
+        c.start_worker()
+        yield c
+    finally:
+        c.sh("ray", "stop", "--force", check=False)
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        shutil.rmtree(home, ignore_errors=True)
+
+
+def record_files(records: Path) -> dict:
+    """Every record's files, as compared across executors: exact bytes, but curve.jsonl's training seconds
+    (wall-clock) and provenance.json's finishing date."""
+    out = {}
+    for d in sorted(records.iterdir()):
+        for f in sorted(d.iterdir()):
+            if f.name == "curve.jsonl":
+                out[d.name, f.name] = [{k: v for k, v in json.loads(l).items() if k != "train_seconds"}
+                                       for l in f.read_text().splitlines()]
+            elif f.name == "provenance.json":
+                out[d.name, f.name] = {k: v for k, v in json.loads(f.read_text()).items() if k != "finished"}
+            elif f.suffix == ".npz":
+                with np.load(f) as z:
+                    out[d.name, f.name] = {k: z[k].tobytes() for k in z.files}
+            else:
+                out[d.name, f.name] = f.read_bytes()
+    return out
+
+
+def wait_for(predicate, timeout, what):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def checkpoint_epoch(run_dir: Path):
+    from grids.local import checkpoint_epoch as epoch
+
+    return epoch(str(run_dir))
+
+
+@pytest.fixture(scope="module")
+def local_records(tmp_path_factory):
+    """The same grid by the local executor: the reference records."""
+    d = tmp_path_factory.mktemp("local")
+    proc = subprocess.run([sys.executable, str(REPO / "ablation.py"), *CELLS, "--out", "out", "--records", "records"],
+                          cwd=d, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return record_files(d / "records")
+
+
+def test_the_ray_executor_on_a_two_node_cluster(cluster, local_records, tmp_path):
+    """One test, three scenarios in turn on one cluster (pytest-xdist would otherwise start a cluster per
+    test process on two cores): the same records as the local executor; a killed launcher; a killed node."""
+    t0 = time.time()
+    same_records_bit_for_bit(cluster, local_records, tmp_path / "same")
+    print(f"bit for bit: {time.time() - t0:.1f} s")
+    t1 = time.time()
+    killed_launcher(cluster, local_records, tmp_path / "launcher")
+    print(f"killed launcher: {time.time() - t1:.1f} s")
+    t2 = time.time()
+    killed_node(cluster, local_records, tmp_path / "node")
+    print(f"killed node: {time.time() - t2:.1f} s; all three {time.time() - t0:.1f} s")
+
+
+def same_records_bit_for_bit(cluster, local_records, tmp_path):
+    tmp_path.mkdir()
+    proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
+    text = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 0, text
+    assert "Ray: 2 nodes, 2 CPUs" in text and "ibol_s1: done" in text and "diayn_s1: done" in text
+    assert record_files(tmp_path / "records") == local_records
+    logs = (tmp_path / "out" / "ibol_s1.log").read_text() + (tmp_path / "out" / "diayn_s1.log").read_text()
+    nodes = {line.split("on node ")[1].split(",")[0] for line in logs.splitlines() if "on node " in line}
+    assert len(nodes) == 2  # one cell on each node: both nodes ran a cell
+
+
+def killed_launcher(cluster, local_records, tmp_path):
+    """SIGKILL to the launcher once a checkpoint has reached it: the same command again finishes only what is
+    missing, resuming the unfinished cells from their checkpoints."""
+    tmp_path.mkdir()
+    proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
+    wait_for(lambda: any((checkpoint_epoch(tmp_path / "out" / n) or 0) >= 10 for n in ("ibol_s1", "diayn_s1")),
+             120, "a checkpoint to reach the launcher")
+    proc.kill()  # SIGKILL: no handler runs; Ray ends the launcher's tasks, their scripts die with them
+    proc.communicate()
+    done = [n for n in ("ibol_s1", "diayn_s1") if (tmp_path / "records" / n).exists()]
+    again = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
+    text = again.communicate(timeout=300)[0]
+    assert again.returncode == 0, text
+    assert f"{len(done)} already finished, {2 - len(done)} to run" in text and "from their checkpoints" in text
+    assert "(resumed from epoch " in text
+    assert record_files(tmp_path / "records") == local_records  # resumed bit for bit, no record lost
+    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == ["diayn_s1", "ibol_s1"]
+
+
+def killed_node(cluster, local_records, tmp_path):
+    """The worker node's raylet killed (its pid, nothing broader) while its cell runs: Ray runs the cell again
+    on the head, which continues from the last checkpoint the store holds, not from epoch 0."""
+    tmp_path.mkdir()
+    pid, node = cluster.raylet(cluster.worker_port)
+    assert pid is not None
+    proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
+
+    def on_worker():
+        for n in ("ibol_s1", "diayn_s1"):
+            log = tmp_path / "out" / f"{n}.log"
+            if log.exists() and f"on node {node}" in log.read_text() and (checkpoint_epoch(tmp_path / "out" / n) or 0) >= 10:
+                return n
+    wait_for(on_worker, 120, "a checkpoint of the worker node's cell")
+    victim = on_worker()
+    os.kill(pid, signal.SIGKILL)
+    text = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 0, text
+    log = (tmp_path / "out" / f"{victim}.log").read_text()
+    (resumed,) = [line for line in log.splitlines() if "attempt 2" in line]
+    epoch = int(resumed.split("resuming from epoch ")[1])
+    assert epoch >= 10 and f"on node {node}" not in resumed  # on the head, from the checkpoint
+    assert f"{victim}: done" in text and f"(resumed from epoch {epoch})" in text
+    assert record_files(tmp_path / "records") == local_records  # no record lost, none duplicated, bit for bit
+    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == ["diayn_s1", "ibol_s1"]
+    cluster.start_worker()  # the cluster as it was, for whatever runs next
