@@ -41,7 +41,7 @@ except ImportError:  # optional: requirements-cluster.txt
 
 from .cells import REPO, Cell
 
-POLL = 1.0  # seconds between a task's looks at its script (checkpoint written? stop asked?)
+POLL = 0.5  # seconds between a task's looks at its script (checkpoint written? stop asked?)
 # not shipped to the nodes: outputs, history, pages; the cells need the scripts and checkpoints/
 EXCLUDES = [".git/", "runs/", "records/", "figures/", "docs/", "tests/", "**/__pycache__/", "*.log"]
 

@@ -19,10 +19,13 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -r requirements-cluster.txt)")
 
 REPO = Path(__file__).resolve().parent.parent
-# two IBOL cells on PointEnv, small enough to take seconds, long enough to be caught mid-cell; a checkpoint
-# every 10 epochs (--checkpoint-every does not change a run's numbers: records match without it)
-CELLS = ["compare", "--methods", "IBOL", "DIAYN", "--seeds", "1", "--epochs", "60", "--threads", "1",
-         "--extra", "--num-trajectories 8 --eval-trajectories 16 --checkpoint-every 10"]
+# two IBOL cells on PointEnv (seeds 1 and 2), a few seconds each and long enough to be caught mid-cell:
+# evaluated once, at the end, and checkpointed every 5 epochs (--checkpoint-every does not change a run's
+# numbers, so records match without it)
+CELLS = ["compare", "--methods", "IBOL", "--seeds", "1", "2", "--epochs", "30", "--threads", "1", "--extra",
+         "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 --eval-every 30 "
+         "--checkpoint-every 5"]
+NAMES = ["ibol_s1", "ibol_s2"]
 HEALTH = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "2",
           "RAY_health_check_timeout_ms": "500", "RAY_health_check_initial_delay_ms": "0",
           "RAY_USAGE_STATS_ENABLED": "0"}
@@ -62,14 +65,32 @@ class Cluster:
         return self.popen(sys.executable, str(REPO / "ablation.py"), *map(str, args), "--ray", self.address, cwd=cwd)
 
 
+def kill_namespace(ns: str):
+    """SIGKILL every process in network namespace `ns` (this test's Ray nodes and their workers): nothing of
+    another Ray on the machine."""
+    try:
+        inode = os.stat(f"/run/netns/{ns}").st_ino
+    except OSError:
+        return
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if os.stat(f"/proc/{pid}/ns/net").st_ino == inode:
+                os.kill(int(pid), signal.SIGKILL)
+        except OSError:
+            pass
+
+
 @pytest.fixture(scope="module")
-def cluster():
+def cluster(tmp_path_factory):
+    """The two-node cluster, and beside its start-up the same grid on the local executor (the reference)."""
     if os.geteuid() != 0 or shutil.which("ip") is None:
         pytest.skip("a network namespace needs root and iproute2's ip")
     ns = f"ibolray{os.getpid()}"
     if subprocess.run(["ip", "netns", "add", ns], capture_output=True).returncode != 0:
         pytest.skip("cannot make a network namespace here (ip netns add failed)")
-    home = tempfile.mkdtemp(prefix="rayhome")
+    home, ref = tempfile.mkdtemp(prefix="rayhome"), tmp_path_factory.mktemp("local")
+    reference = subprocess.Popen([sys.executable, str(REPO / "ablation.py"), *CELLS, "--out", "out", "--records",
+                                  "records"], cwd=ref, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     c = Cluster(ns, home)
     try:
         c.sh("ip", "link", "set", "lo", "up")
@@ -77,9 +98,13 @@ def cluster():
         c.sh("ray", "start", "--head", "--node-ip-address", "127.0.0.1", "--port", "6380", "--num-cpus", "1",
              "--include-dashboard", "false", "--disable-usage-stats")
         c.start_worker()
+        text = reference.communicate(timeout=300)[0]
+        assert reference.returncode == 0, text
+        c.reference = record_files(ref / "records")
         yield c
     finally:
-        c.sh("ray", "stop", "--force", check=False)
+        reference.kill()
+        kill_namespace(ns)
         subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         shutil.rmtree(home, ignore_errors=True)
 
@@ -90,9 +115,10 @@ def record_files(records: Path) -> dict:
     out = {}
     for d in sorted(records.iterdir()):
         for f in sorted(d.iterdir()):
-            if f.name == "curve.jsonl":
-                out[d.name, f.name] = [{k: v for k, v in json.loads(l).items() if k != "train_seconds"}
-                                       for l in f.read_text().splitlines()]
+            if f.name == "curve.jsonl":  # as composed: a resumed run's repeated epochs, the last evaluation
+                from metrics import load_curve
+
+                out[d.name, f.name] = [{k: v for k, v in p.items() if k != "train_seconds"} for p in load_curve(str(d))]
             elif f.name == "provenance.json":
                 out[d.name, f.name] = {k: v for k, v in json.loads(f.read_text()).items() if k != "finished"}
             elif f.suffix == ".npz":
@@ -118,20 +144,10 @@ def checkpoint_epoch(run_dir: Path):
     return epoch(str(run_dir))
 
 
-@pytest.fixture(scope="module")
-def local_records(tmp_path_factory):
-    """The same grid by the local executor: the reference records."""
-    d = tmp_path_factory.mktemp("local")
-    proc = subprocess.run([sys.executable, str(REPO / "ablation.py"), *CELLS, "--out", "out", "--records", "records"],
-                          cwd=d, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return record_files(d / "records")
-
-
-def test_the_ray_executor_on_a_two_node_cluster(cluster, local_records, tmp_path):
+def test_the_ray_executor_on_a_two_node_cluster(cluster, tmp_path):
     """One test, three scenarios in turn on one cluster (pytest-xdist would otherwise start a cluster per
     test process on two cores): the same records as the local executor; a killed launcher; a killed node."""
-    t0 = time.time()
+    t0, local_records = time.time(), cluster.reference
     same_records_bit_for_bit(cluster, local_records, tmp_path / "same")
     print(f"bit for bit: {time.time() - t0:.1f} s")
     t1 = time.time()
@@ -147,9 +163,9 @@ def same_records_bit_for_bit(cluster, local_records, tmp_path):
     proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
     text = proc.communicate(timeout=300)[0]
     assert proc.returncode == 0, text
-    assert "Ray: 2 nodes, 2 CPUs" in text and "ibol_s1: done" in text and "diayn_s1: done" in text
+    assert "Ray: 2 nodes, 2 CPUs" in text and "ibol_s1: done" in text and "ibol_s2: done" in text
     assert record_files(tmp_path / "records") == local_records
-    logs = (tmp_path / "out" / "ibol_s1.log").read_text() + (tmp_path / "out" / "diayn_s1.log").read_text()
+    logs = "".join((tmp_path / "out" / f"{n}.log").read_text() for n in NAMES)
     nodes = {line.split("on node ")[1].split(",")[0] for line in logs.splitlines() if "on node " in line}
     assert len(nodes) == 2  # one cell on each node: both nodes ran a cell
 
@@ -159,18 +175,20 @@ def killed_launcher(cluster, local_records, tmp_path):
     missing, resuming the unfinished cells from their checkpoints."""
     tmp_path.mkdir()
     proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
-    wait_for(lambda: any((checkpoint_epoch(tmp_path / "out" / n) or 0) >= 10 for n in ("ibol_s1", "diayn_s1")),
+    wait_for(lambda: any((checkpoint_epoch(tmp_path / "out" / n) or 0) >= 5 for n in NAMES),
              120, "a checkpoint to reach the launcher")
     proc.kill()  # SIGKILL: no handler runs; Ray ends the launcher's tasks, their scripts die with them
     proc.communicate()
-    done = [n for n in ("ibol_s1", "diayn_s1") if (tmp_path / "records" / n).exists()]
+    done = [n for n in NAMES if (tmp_path / "records" / n).exists()]
     again = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
     text = again.communicate(timeout=300)[0]
     assert again.returncode == 0, text
     assert f"{len(done)} already finished, {2 - len(done)} to run" in text and "from their checkpoints" in text
     assert "(resumed from epoch " in text
+    print(f"killed launcher: {done or 'no cell'} finished before the kill; the rerun: "
+          + "; ".join(line.strip() for line in text.splitlines() if "resumed from epoch" in line or "to run" in line))
     assert record_files(tmp_path / "records") == local_records  # resumed bit for bit, no record lost
-    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == ["diayn_s1", "ibol_s1"]
+    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == NAMES
 
 
 def killed_node(cluster, local_records, tmp_path):
@@ -182,9 +200,9 @@ def killed_node(cluster, local_records, tmp_path):
     proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
 
     def on_worker():
-        for n in ("ibol_s1", "diayn_s1"):
+        for n in NAMES:
             log = tmp_path / "out" / f"{n}.log"
-            if log.exists() and f"on node {node}" in log.read_text() and (checkpoint_epoch(tmp_path / "out" / n) or 0) >= 10:
+            if log.exists() and f"on node {node}" in log.read_text() and (checkpoint_epoch(tmp_path / "out" / n) or 0) >= 5:
                 return n
     wait_for(on_worker, 120, "a checkpoint of the worker node's cell")
     victim = on_worker()
@@ -194,8 +212,9 @@ def killed_node(cluster, local_records, tmp_path):
     log = (tmp_path / "out" / f"{victim}.log").read_text()
     (resumed,) = [line for line in log.splitlines() if "attempt 2" in line]
     epoch = int(resumed.split("resuming from epoch ")[1])
-    assert epoch >= 10 and f"on node {node}" not in resumed  # on the head, from the checkpoint
+    assert epoch >= 5 and f"on node {node}" not in resumed  # on the head, from the checkpoint
+    print(f"killed node: {victim} continued on the head from epoch {epoch}: {resumed}")
     assert f"{victim}: done" in text and f"(resumed from epoch {epoch})" in text
     assert record_files(tmp_path / "records") == local_records  # no record lost, none duplicated, bit for bit
-    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == ["diayn_s1", "ibol_s1"]
+    assert sorted(p.name for p in (tmp_path / "records").iterdir()) == NAMES
     cluster.start_worker()  # the cluster as it was, for whatever runs next
