@@ -46,9 +46,13 @@ POLL = 0.5  # seconds between a task's looks at its script (checkpoint written? 
 EXCLUDES = [".git/", "runs/", "records/", "figures/", "docs/", "tests/", "**/__pycache__/", "*.log"]
 
 
-def die_with_parent():
-    """In the script's process, before exec: SIGKILL when the task's worker dies (a lost node or launcher),
-    so that no orphaned cell goes on beside its retry."""
+def child_setup():
+    """In the script's process, before exec: the signals a Ray worker blocks or ignores given back (the
+    launcher's Ctrl-C reaches the script as SIGINT), and SIGKILL when the task's worker dies (a lost node or
+    launcher), so that no orphaned cell goes on beside its retry."""
+    signal.pthread_sigmask(signal.SIG_SETMASK, [])
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_DFL)
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except OSError:  # not Linux: the retry still refuses an older attempt's files
@@ -181,7 +185,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
     cmd = cell.command(run_dir, threads, extra)
     with open(log, "a") as f:
         proc = subprocess.Popen([sys.executable, cmd[0], *cmd[1:]], stdout=f, stderr=f, cwd=os.getcwd(),
-                                preexec_fn=die_with_parent, start_new_session=True)
+                                preexec_fn=child_setup, start_new_session=True)
     signalled, last_ckpt = None, None
 
     def send(final: bool):
@@ -202,6 +206,8 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
         if signum is not None and signalled is None:
             proc.send_signal(signum)
             signalled = signum
+            with open(log, "a") as f:
+                f.write(f"ablation.py: the launcher got {signal.Signals(signum).name}: passed on to the script\n")
         try:
             ckpt = os.stat(os.path.join(run_dir, "checkpoint.pt")).st_mtime_ns
         except OSError:
@@ -225,6 +231,9 @@ class RayExecutor:
     def __init__(self, address: str, retries: int, threads: int, fail):
         if ray is None:
             fail("--ray needs Ray, which is not installed: pip install -r requirements-cluster.txt")
+        if address.startswith("ray://"):
+            fail(f"--ray {address}: Ray Client runs the launcher's part on the head, so the records would not come "
+                 "back here; run ablation.py on a node of the cluster (the head, say) with --ray auto")
         self.address, self.retries, self.threads, self.fail = address, retries, threads, fail
 
     def describe(self) -> str:
@@ -238,8 +247,8 @@ class RayExecutor:
         runtime_env = {"working_dir": REPO, "excludes": excludes}
         kwargs = dict(runtime_env=runtime_env, log_to_driver=False, logging_level="WARNING")
         try:
-            if self.address == "local":
-                ray.init(include_dashboard=False, **kwargs)
+            if self.address == "local":  # a new one-machine cluster, never one that runs already
+                ray.init(address="local", include_dashboard=False, **kwargs)
             else:
                 ray.init(address=self.address, **kwargs)
         except Exception as e:  # no cluster there, an auth token missing, ...

@@ -413,3 +413,17 @@ def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_u_per_pair(t
     cells = text[text.index("1 m x 1 m cells"):]
     assert "| 300 | 960000 | 450 ± 50 | 450 ± 50 |" in cells  # seeds 1, 2: 400, 500
     assert "| 150 | 480000 | -10.0 ± 10.0 | -20.0 ± 10.0 |" in text[text.index("External return"):]
+
+
+def test_ray_without_ray_installed_is_one_line(tmp_path):
+    """--ray where Ray is not installed: one line that says what to install, nothing run, nothing written."""
+    code = ("import sys; sys.modules['ray'] = None; sys.argv = ['ablation.py', 'ibol', '--ray', 'auto', '--out', 'o']; "
+            f"sys.path.insert(0, {G.REPO!r}); import runpy; runpy.run_path({os.path.join(G.REPO, 'ablation.py')!r}, "
+            "run_name='__main__')")
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip() == (
+        "ablation.py: error: --ray needs Ray, which is not installed: pip install -r requirements-cluster.txt")
+    assert not (tmp_path / "o").exists()

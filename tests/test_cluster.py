@@ -22,8 +22,8 @@ REPO = Path(__file__).resolve().parent.parent
 # two IBOL cells on PointEnv (seeds 1 and 2), a few seconds each and long enough to be caught mid-cell:
 # evaluated once, at the end, and checkpointed every 5 epochs (--checkpoint-every does not change a run's
 # numbers, so records match without it)
-CELLS = ["compare", "--methods", "IBOL", "--seeds", "1", "2", "--epochs", "30", "--threads", "1", "--extra",
-         "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 --eval-every 30 "
+CELLS = ["compare", "--methods", "IBOL", "--seeds", "1", "2", "--epochs", "40", "--threads", "1", "--extra",
+         "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 --eval-every 40 "
          "--checkpoint-every 5"]
 NAMES = ["ibol_s1", "ibol_s2"]
 HEALTH = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "2",
@@ -145,50 +145,47 @@ def checkpoint_epoch(run_dir: Path):
 
 
 def test_the_ray_executor_on_a_two_node_cluster(cluster, tmp_path):
-    """One test, three scenarios in turn on one cluster (pytest-xdist would otherwise start a cluster per
-    test process on two cores): the same records as the local executor; a killed launcher; a killed node."""
-    t0, local_records = time.time(), cluster.reference
-    same_records_bit_for_bit(cluster, local_records, tmp_path / "same")
-    print(f"bit for bit: {time.time() - t0:.1f} s")
+    """Two scenarios in turn on one cluster (pytest-xdist would otherwise start a cluster per test process on
+    two cores), each ending with the local executor's records, bit for bit: Ctrl-C and then SIGKILL to the
+    launcher, each followed by the same command; a node killed mid-cell."""
+    t0 = time.time()
+    killed_launcher(cluster, cluster.reference, tmp_path / "launcher")
     t1 = time.time()
-    killed_launcher(cluster, local_records, tmp_path / "launcher")
-    print(f"killed launcher: {time.time() - t1:.1f} s")
-    t2 = time.time()
-    killed_node(cluster, local_records, tmp_path / "node")
-    print(f"killed node: {time.time() - t2:.1f} s; all three {time.time() - t0:.1f} s")
-
-
-def same_records_bit_for_bit(cluster, local_records, tmp_path):
-    tmp_path.mkdir()
-    proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
-    text = proc.communicate(timeout=300)[0]
-    assert proc.returncode == 0, text
-    assert "Ray: 2 nodes, 2 CPUs" in text and "ibol_s1: done" in text and "ibol_s2: done" in text
-    assert record_files(tmp_path / "records") == local_records
-    logs = "".join((tmp_path / "out" / f"{n}.log").read_text() for n in NAMES)
-    nodes = {line.split("on node ")[1].split(",")[0] for line in logs.splitlines() if "on node " in line}
-    assert len(nodes) == 2  # one cell on each node: both nodes ran a cell
+    killed_node(cluster, cluster.reference, tmp_path / "node")
+    print(f"Ray scenarios: launcher {t1 - t0:.1f} s, node {time.time() - t1:.1f} s")
 
 
 def killed_launcher(cluster, local_records, tmp_path):
-    """SIGKILL to the launcher once a checkpoint has reached it: the same command again finishes only what is
-    missing, resuming the unfinished cells from their checkpoints."""
+    """Ctrl-C on the launcher stops the cells at an epoch boundary with their checkpoints, as a local grid
+    does; the same command resumes them; SIGKILL to that launcher once a newer checkpoint has reached it;
+    the same command again finishes only what is missing, from the checkpoints, bit for bit."""
     tmp_path.mkdir()
-    proc = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
-    wait_for(lambda: any((checkpoint_epoch(tmp_path / "out" / n) or 0) >= 5 for n in NAMES),
-             120, "a checkpoint to reach the launcher")
+    out = tmp_path / "out"
+    grid = [*CELLS, "--out", "out", "--records", "records"]
+    epochs = lambda: [checkpoint_epoch(out / n) or 0 for n in NAMES]
+    proc = cluster.ablation(*grid, cwd=tmp_path)
+    wait_for(lambda: max(epochs()) >= 5, 120, "a checkpoint to reach the launcher")
+    proc.send_signal(signal.SIGINT)
+    text = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130, text
+    assert "stopped with a checkpoint (exit 130)" in text and "run the same command again to resume" in text
+    stopped = epochs()  # a cell that had not reached its first checkpoint yet has none
+    assert all(e < 40 for e in stopped) and max(stopped) > 0
+    assert all("SIGINT" in (out / f"{n}.log").read_text() for n, e in zip(NAMES, stopped) if e)
+    proc = cluster.ablation(*grid, cwd=tmp_path)
+    wait_for(lambda: max(epochs()) > max(stopped), 120, "a newer checkpoint to reach the launcher")
     proc.kill()  # SIGKILL: no handler runs; Ray ends the launcher's tasks, their scripts die with them
-    proc.communicate()
+    text = proc.communicate()[0]
+    assert f"2 to run ({sum(e > 0 for e in stopped)} from their checkpoints)" in text
     done = [n for n in NAMES if (tmp_path / "records" / n).exists()]
-    again = cluster.ablation(*CELLS, "--out", "out", "--records", "records", cwd=tmp_path)
+    again = cluster.ablation(*grid, cwd=tmp_path)
     text = again.communicate(timeout=300)[0]
     assert again.returncode == 0, text
-    assert f"{len(done)} already finished, {2 - len(done)} to run" in text and "from their checkpoints" in text
-    assert "(resumed from epoch " in text
-    print(f"killed launcher: {done or 'no cell'} finished before the kill; the rerun: "
-          + "; ".join(line.strip() for line in text.splitlines() if "resumed from epoch" in line or "to run" in line))
-    assert record_files(tmp_path / "records") == local_records  # resumed bit for bit, no record lost
+    assert f"{len(done)} already finished, {2 - len(done)} to run ({2 - len(done)} from their checkpoints)" in text
+    assert record_files(tmp_path / "records") == local_records  # resumed twice, bit for bit, no record lost
     assert sorted(p.name for p in (tmp_path / "records").iterdir()) == NAMES
+    print(f"Ctrl-C: exit 130, checkpoints at epochs {stopped}; killed launcher: {done or 'no cell'} finished "
+          "before the kill; the rerun: " + "; ".join(line.strip() for line in text.splitlines() if "resumed" in line))
 
 
 def killed_node(cluster, local_records, tmp_path):
@@ -215,6 +212,8 @@ def killed_node(cluster, local_records, tmp_path):
     assert epoch >= 5 and f"on node {node}" not in resumed  # on the head, from the checkpoint
     print(f"killed node: {victim} continued on the head from epoch {epoch}: {resumed}")
     assert f"{victim}: done" in text and f"(resumed from epoch {epoch})" in text
+    (other,) = set(NAMES) - {victim}
+    first = (tmp_path / "out" / f"{other}.log").read_text().splitlines()[0]
+    assert "attempt 1" in first and f"on node {node}" not in first  # the other cell: once, on the head
     assert record_files(tmp_path / "records") == local_records  # no record lost, none duplicated, bit for bit
     assert sorted(p.name for p in (tmp_path / "records").iterdir()) == NAMES
-    cluster.start_worker()  # the cluster as it was, for whatever runs next

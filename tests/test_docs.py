@@ -40,14 +40,15 @@ SKIP = ("pip install", "python -m pytest")  # installing, and the suite itself
 
 
 def fenced_commands(page):
-    """The commands of a page's fenced code blocks, one per line, comments cut off (a block has no line
-    continuations: test_every_page_has_commands_and_they_are_known refuses one)."""
-    out, inside = [], False
+    """The commands of a page's ```bash blocks, one per line, comments cut off (a block has no line
+    continuations: test_every_page_has_commands_and_they_are_known refuses one). Other blocks (```sh for
+    cluster set-up, ```yaml for a config) are shown, not run here."""
+    out, inside, runnable = [], False, False
     for line in page.read_text().splitlines():
         if line.startswith("```"):
-            inside = not inside
+            inside, runnable = not inside, line.strip() in ("```bash", "```")
             continue
-        if inside and line.strip() and not line.strip().startswith("#"):
+        if inside and runnable and line.strip() and not line.strip().startswith("#"):
             out.append(line.split(" #")[0].strip())
     return out
 
@@ -142,6 +143,9 @@ def test_every_grid_command_runs_on_a_tiny_budget_and_composes(command, tmp_path
     ablation.py; and every run of the whole grid, as the command gives it, parses with its script's Args."""
     monkeypatch.chdir(REPO)
     _, _, *args = shlex.split(command)
+    if "--ray" in args:  # the same grid, run here by the local executor (tests/test_cluster.py runs --ray)
+        i = args.index("--ray")
+        args = args[:i] + args[i + 2:]
     grid, ablation = args[0], _module("ablation.py")
     monkeypatch.setattr(ablation.STOP, "install", lambda: None)  # the test process keeps its own signals
     skills_from = ["--skills-from", str(_tiny_ant_compare(tmp_path_factory))] if grid == "downstream" else []
