@@ -300,7 +300,7 @@ class RayExecutor:
                                 json.load(open(os.path.join(out, cell.name, "args.json"))), REPO)
                         finished(cell, r["machine"], inputs)
                     resumed, secs = r.get("resumed_from"), r.get("seconds", 0.0)
-                    print(f"  {cell.name}: {status(cell.name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"
+                    print(f"  {cell.name}: {status(cell.name, rc, secs)}"
                           f"{f' (resumed from epoch {resumed})' if resumed is not None else ''}", flush=True)
         finally:
             ray.shutdown()

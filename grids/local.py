@@ -87,14 +87,16 @@ class Stop:
 STOP = Stop()
 
 
-def status(name: str, rc) -> str:
-    if rc == 0:
-        return "done"
+def status(name: str, rc, seconds: float) -> str:
+    """How a cell ended, for the launcher's line."""
     if rc is None:
         return "not started (stopping)"
+    took = f"in {seconds:.0f} s"
+    if rc == 0:
+        return f"done {took}"
     if rc in (130, 143):
-        return f"stopped with a checkpoint (exit {rc}); the same command resumes it"
-    return f"FAILED (exit {rc}, see {name}.log)"
+        return f"stopped with a checkpoint (exit {rc}) {took}; the same command resumes it"
+    return f"FAILED (exit {rc}) {took}, see {name}.log"
 
 
 def run_one_local(cell: Cell, out: str, threads: int, extra) -> tuple[str, int, float]:
@@ -138,8 +140,7 @@ class LocalExecutor:
         with ThreadPoolExecutor(self.workers) as pool:  # each thread waits on one subprocess
             for f in as_completed([pool.submit(one, c) for c in cells]):  # reported as they end, not in order
                 cell, rc, secs = f.result()
-                print(f"  {cell.name}: {status(cell.name, rc)}{'' if rc is None else f' in {secs:.0f} s'}"
-                      f"{' (resumed)' if cell.resume else ''}", flush=True)
+                print(f"  {cell.name}: {status(cell.name, rc, secs)}{' (resumed)' if cell.resume else ''}", flush=True)
 
 
 def lock(out: str):

@@ -143,9 +143,10 @@ def test_every_grid_command_runs_on_a_tiny_budget_and_composes(command, tmp_path
     ablation.py; and every run of the whole grid, as the command gives it, parses with its script's Args."""
     monkeypatch.chdir(REPO)
     _, _, *args = shlex.split(command)
-    if "--ray" in args:  # the same grid, run here by the local executor (tests/test_cluster.py runs --ray)
-        i = args.index("--ray")
-        args = args[:i] + args[i + 2:]
+    for flag in ("--ray", "--records"):  # the same grid by the local executor (tests/test_cluster.py runs
+        if flag in args:  # --ray), and no tiny records beside the repo's
+            i = args.index(flag)
+            args = args[:i] + args[i + 2:]
     grid, ablation = args[0], _module("ablation.py")
     monkeypatch.setattr(ablation.STOP, "install", lambda: None)  # the test process keeps its own signals
     skills_from = ["--skills-from", str(_tiny_ant_compare(tmp_path_factory))] if grid == "downstream" else []
