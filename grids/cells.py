@@ -215,27 +215,22 @@ class Grid:
     envs: tuple = ()  # the --env values it takes beyond none (its first is the default); () takes no --env
     methods: bool = False  # takes --methods
     tasks: bool = False  # takes --tasks and --skills-from
-    summary: str = ""
+    title: str = ""  # the traces figure's title
 
 
 MUJOCO_ENVS = tuple(SHIPPED_LINEARIZERS)
 GRIDS = {
-    "ibol": Grid(ibol_grid, (1,), "800", "traces", summary="appendix J, figure 8: IBOL on PointEnv, beta x lambda"),
+    "ibol": Grid(ibol_grid, (1,), "800", "traces", title="IBOL on PointEnv (appendix J, figure 8)"),
     "baselines": Grid(baselines_grid, (1,), "the scripts' defaults", "traces",
-                      summary="appendix J, figure 9: DIAYN, DADS, VALOR x alpha"),
+                      title="baselines on PointEnv (appendix J, figure 9)"),
     "compare": Grid(compare_grid, (1, 2, 3), f"{COMPARE_EPOCHS} ({MUJOCO_COMPARE_EPOCHS} on MuJoCo)", "compare",
-                    envs=("PointEnv", *MUJOCO_ENVS), methods=True,
-                    summary="appendix E, F, G, I.6: IBOL and the baselines at equal env steps, over seeds"),
+                    envs=("PointEnv", *MUJOCO_ENVS), methods=True),
     "xyo": Grid(xyo_grid, (1,), f"{MUJOCO_COMPARE_EPOCHS}", "traces", envs=MUJOCO_ENVS, methods=True,
-                summary="appendix I.2, figure 7: the baselines with the x-y prior on a linearizer"),
-    "init": Grid(init_grid, (1, 2, 3), "600 (1000 on MuJoCo)", "curves", envs=("PointEnv", *MUJOCO_ENVS),
-                 summary="IBOL with PyTorch's or the authors' init, u shared or per pair"),
-    "marginal-u": Grid(marginal_u_grid, (1, 2, 3), f"{MARGINAL_U_EPOCHS}", "marginal-u", envs=MUJOCO_ENVS,
-                       summary="IBOL on a linearizer with the marginal's u per pair or shared"),
-    "coverage": Grid(coverage_grid, (1, 2, 3, 4), "800", "coverage",
-                     summary="appendix H, figure 6: linearizer coverage, reward x l"),
-    "downstream": Grid(downstream_grid, (1, 2), f"{DOWNSTREAM_EPOCHS}", "downstream", tasks=True,
-                       summary="appendix I.5: the meta-controller on every task with each method's skills"),
+                title="appendix I.2, figure 7: the baselines with the x-y prior (-XYO)"),
+    "init": Grid(init_grid, (1, 2, 3), "600 (1000 on MuJoCo)", "curves", envs=("PointEnv", *MUJOCO_ENVS)),
+    "marginal-u": Grid(marginal_u_grid, (1, 2, 3), f"{MARGINAL_U_EPOCHS}", "marginal-u", envs=MUJOCO_ENVS),
+    "coverage": Grid(coverage_grid, (1, 2, 3, 4), "800", "coverage"),
+    "downstream": Grid(downstream_grid, (1, 2), f"{DOWNSTREAM_EPOCHS}", "downstream", tasks=True),
 }
 
 

@@ -25,6 +25,7 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -172,7 +173,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
         local_inputs[path] = local
     cell.args = [local_inputs.get(a, a) for a in cell.args]
     run_dir = os.path.join(root, "runs", node[:12], hashlib.sha256(out.encode()).hexdigest()[:12], cell.name)
-    subprocess.run(["rm", "-rf", run_dir], check=False)
+    shutil.rmtree(run_dir, ignore_errors=True)  # an earlier attempt on this node
     os.makedirs(os.path.dirname(run_dir), exist_ok=True)
     if blob is not None:
         with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
@@ -221,6 +222,8 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
     hashes = records.inputs_of(args, os.getcwd())
     for k, v in hashes.items():  # as the launcher names them
         v["path"] = {l: p for p, l in local_inputs.items()}.get(v["path"], v["path"])
+    shutil.rmtree(run_dir, ignore_errors=True)  # all of it is in the launcher's output folder now
+    os.remove(log)
     return {"rc": proc.returncode, "machine": records.machine(), "inputs": hashes,
             "seconds": time.time() - started, "node": node, "resumed_from": epoch if cell.resume else None}
 

@@ -296,13 +296,10 @@ def compose_downstream(cells, out: str, path: str):
 
 
 def compose_traces_and_table(grid: str, cells, out: str, prefix: str):
+    from .cells import GRIDS
+
     print(f"composed {compose_table(cells, out, f'{prefix}_table.md')}")
-    return compose_traces(cells, out, TRACES_TITLES[grid], f"{prefix}_traces.png")
-
-
-TRACES_TITLES = {"ibol": "IBOL on PointEnv (appendix J, figure 8)",
-                 "baselines": "baselines on PointEnv (appendix J, figure 9)",
-                 "xyo": "appendix I.2, figure 7: the baselines with the x-y prior (-XYO)"}
+    return compose_traces(cells, out, GRIDS[grid].title, f"{prefix}_traces.png")
 
 
 def compose_marginal_u(grid: str, cells, out: str, prefix: str):
