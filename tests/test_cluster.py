@@ -177,11 +177,17 @@ def killed_launcher(cluster, local_records, tmp_path):
     proc.kill()  # SIGKILL: no handler runs; Ray ends the launcher's tasks, their scripts die with them
     text = proc.communicate()[0]
     assert f"2 to run ({sum(e > 0 for e in stopped)} from their checkpoints)" in text
-    done = [n for n in NAMES if (tmp_path / "records" / n).exists()]
+    from grids.local import is_finished
+
+    done = [n for n in NAMES if is_finished(str(out / n), 40)]  # finished before the kill, if any
     again = cluster.ablation(*grid, cwd=tmp_path)
     text = again.communicate(timeout=300)[0]
     assert again.returncode == 0, text
-    assert f"{len(done)} already finished, {2 - len(done)} to run ({2 - len(done)} from their checkpoints)" in text
+    # only what was missing runs again, and what has a checkpoint resumes from it (a checkpoint of the last
+    # epoch whose evaluation was cut short is not resumable: that cell starts again, as on the local executor)
+    (line,) = [line for line in text.splitlines() if " to run" in line]
+    assert f"{len(done)} already finished, {2 - len(done)} to run" in line, text
+    assert len(done) == 2 or "(resumed from epoch " in text, text
     assert record_files(tmp_path / "records") == local_records  # resumed twice, bit for bit, no record lost
     assert sorted(p.name for p in (tmp_path / "records").iterdir()) == NAMES
     print(f"Ctrl-C: exit 130, checkpoints at epochs {stopped}; killed launcher: {done or 'no cell'} finished "
