@@ -192,12 +192,14 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
 
     def send(final: bool):
         files = watcher.changed(final)
-        if "args.json" in files:  # the launcher's paths, not this node's scratch ones
-            args = json.loads(files["args.json"])
-            back = {v: k for k, v in local_inputs.items()}
-            args = {k: back.get(v, v) if isinstance(v, str) else v for k, v in args.items()}
-            args["run_dir"] = os.path.join(out, cell.name)
-            files["args.json"] = json.dumps(args, indent=1).encode()
+        back = {v: k for k, v in local_inputs.items()}
+        for name in ("args.json", "metrics.json"):  # the launcher's paths, not this node's scratch ones
+            if name in files:
+                obj = json.loads(files[name])
+                obj = {k: back.get(v, v) if isinstance(v, str) else v for k, v in obj.items()}
+                if name == "args.json":
+                    obj["run_dir"] = os.path.join(out, cell.name)
+                files[name] = json.dumps(obj, indent=1).encode()
         if not ray.get(store.put.remote(cell.name, attempt, files, watcher.new_log())):
             proc.kill()  # a newer attempt of this cell exists: this one has been given up
             raise RuntimeError(f"{cell.name}: attempt {attempt} was superseded")

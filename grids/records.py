@@ -111,10 +111,15 @@ def write_record(run_dir: str, record_dir: str, command: dict | None = None):
     directory and the input files; the hashes in provenance.json identify the inputs."""
     tmp = f"{record_dir}.tmp{os.getpid()}"
     os.makedirs(tmp)
-    for name in ("metrics.json", "curve.jsonl"):
-        if os.path.exists(os.path.join(run_dir, name)):
-            shutil.copyfile(os.path.join(run_dir, name), os.path.join(tmp, name))
+    if os.path.exists(os.path.join(run_dir, "curve.jsonl")):
+        shutil.copyfile(os.path.join(run_dir, "curve.jsonl"), os.path.join(tmp, "curve.jsonl"))
     record_abs = os.path.abspath(record_dir)
+    m = metrics.load_metrics(run_dir)
+    if m is not None:  # downstream.py's names its input files too
+        for k in INPUTS:
+            if isinstance(m.get(k), str):
+                m[k] = relative(m[k], record_abs)
+        write_json(os.path.join(tmp, "metrics.json"), m)
     args = metrics.load_json(os.path.join(run_dir, "args.json"))
     if args is not None:  # the scripts' paths are absolute or relative to the repo (their working directory)
         args["run_dir"] = os.path.relpath(os.path.abspath(run_dir), record_abs)
@@ -129,9 +134,10 @@ def write_record(run_dir: str, record_dir: str, command: dict | None = None):
         write_json(os.path.join(tmp, "provenance.json"), prov)
     if command is not None:
         write_json(os.path.join(tmp, "command.json"), command)
-    samples, _ = metrics.load_run(run_dir)
-    np.savez_compressed(os.path.join(tmp, "eval_samples.npz"), **{
-        k: (v.astype(np.float32) if v.dtype.kind == "f" else v) for k, v in samples.items() if k in RECORD_SAMPLES})
+    loaded = metrics.load_run(run_dir)  # the skill methods' samples; a downstream or linearizer run has none
+    if loaded is not None:
+        np.savez_compressed(os.path.join(tmp, "eval_samples.npz"), **{
+            k: (v.astype(np.float32) if v.dtype.kind == "f" else v) for k, v in loaded[0].items() if k in RECORD_SAMPLES})
     if os.path.exists(record_dir):
         shutil.rmtree(record_dir)
     os.replace(tmp, record_dir)
@@ -243,7 +249,7 @@ def sync(cells, out: str, records_dir: str | None, threads: int, extra=(), quiet
         rec = os.path.join(records_dir, c.name)
         state, diff = "missing", []
         if os.path.exists(rec):
-            if metrics.load_run(rec) is None or metrics.load_json(os.path.join(rec, "args.json")) is None:
+            if not readable(rec):
                 state = "unreadable"
             else:
                 diff = differences(expected, rec)
@@ -266,6 +272,13 @@ def sync(cells, out: str, records_dir: str | None, threads: int, extra=(), quiet
             write_record(d, rec, {"script": c.script, "args": c.args, "epochs": c.epochs, "extra": list(extra)})
             seen["written"].append(c.name)
     return seen
+
+
+def readable(rec: str) -> bool:
+    """Whether a record's files can be read: metrics.json, args.json, and eval_samples.npz where it has one."""
+    if metrics.load_metrics(rec) is None or metrics.load_json(os.path.join(rec, "args.json")) is None:
+        return False
+    return not os.path.exists(os.path.join(rec, "eval_samples.npz")) or metrics.load_run(rec) is not None
 
 
 def summary(records_dir: str, seen: dict, cells) -> str:

@@ -427,3 +427,28 @@ def test_ray_without_ray_installed_is_one_line(tmp_path):
     assert proc.returncode == 2 and proc.stderr.strip() == (
         "ablation.py: error: --ray needs Ray, which is not installed: pip install -r requirements-cluster.txt")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_downstream_cell_leaves_a_record_without_samples_and_with_relative_paths(tmp_path):
+    """A downstream run has no eval_samples.npz: its record keeps metrics.json and curve.jsonl, matches, and
+    names its skill file relative to the record, with the file's hash."""
+    skills = tmp_path / "sk" / "compare_Ant" / "ant_ibol_s1" / "skill_policy.pt2"
+    skills.parent.mkdir(parents=True)
+    skills.write_bytes(open(os.path.join(G.REPO, "checkpoints", "ant_ibol_skill_policy.pt2"), "rb").read())
+    (cell,) = [c for c in G.downstream_grid((1,), epochs=3, skills_from=str(tmp_path / "sk"))
+               if c.name == "antgoal_ibol_s1"]
+    d = tmp_path / "out" / cell.name
+    d.mkdir(parents=True)
+    fake_args(d, cell)
+    (d / "metrics.json").write_text(json.dumps({"epoch": 3, "smoothed_return": -1.0, "skills": str(skills)}))
+    (d / "curve.jsonl").write_text(json.dumps({"epoch": 3, "env_steps": 6000, "return": -1.0}) + "\n")
+    args = json.loads((d / "args.json").read_text())
+    records.write_provenance(str(d), cell, records.machine(), records.inputs_of(args, G.REPO))
+    seen = records.sync([cell], str(tmp_path / "out"), str(tmp_path / "records"), threads=1)
+    rec = tmp_path / "records" / cell.name
+    assert seen["written"] == [cell.name] and not (rec / "eval_samples.npz").exists()
+    assert json.loads((rec / "metrics.json").read_text())["skills"] == os.path.join(
+        "..", "..", "sk", "compare_Ant", "ant_ibol_s1", "skill_policy.pt2")
+    prov = json.loads((rec / "provenance.json").read_text())
+    assert prov["inputs"]["skills"]["sha256"] == records.sha256(str(skills))
+    assert records.sync([cell], str(tmp_path / "fresh"), str(tmp_path / "records"), threads=1)["matched"] == [cell.name]
