@@ -154,7 +154,6 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
     """One cell on whichever node Ray chose (the task's body; Ray runs it again on another node when this
     one is lost)."""
     from . import records
-    from .local import checkpoint_epoch
 
     started = time.time()
     if ray.get(store.stopping.remote()) is not None:
@@ -216,9 +215,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
             ckpt = os.stat(os.path.join(run_dir, "checkpoint.pt")).st_mtime_ns
         except OSError:
             ckpt = None
-        # a new checkpoint goes back at once, but the last epoch's: that one goes with the evaluation that
-        # follows it (metrics.json), since a last-epoch checkpoint without it cannot be resumed
-        if ckpt != last_ckpt and checkpoint_epoch(run_dir) != cell.epochs:
+        if ckpt != last_ckpt:  # a new checkpoint goes back at once
             last_ckpt = ckpt
             send(False)
     send(True)
