@@ -98,7 +98,7 @@ def n_seeds(n: int) -> str:
 def compose_curves(cells, out: str, path: str):
     """Learning curves: the low-bias I(Z;S_T) of every method against env steps and against training
     wall-clock (evaluations excluded), mean over seeds with the seeds' range shaded, chance dotted; where the
-    curves carry them (MuJoCo, issue 33), the 1 m x 1 m cells the prior skills visit and their mean external
+    curves carry them (MuJoCo), the 1 m x 1 m cells the prior skills visit and their mean external
     return against env steps as well. The same numbers, mean ± std over seeds, go into a table beside it."""
     label = {r.group: r.col or r.group for r in cells}  # the column names: DIAYN-L on a linearizer
     data = {}  # method -> per-seed arrays of each quantity at the evaluations all its seeds have
