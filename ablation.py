@@ -124,7 +124,7 @@ def main(argv=None):
     if a.ray is not None and not a.compose_only:
         from grids import cluster  # one line and exit 2 when ray is not installed
 
-        executor = cluster.RayExecutor(a.ray, a.ray_retries, a.threads, fail)
+        executor = cluster.RayExecutor(a.ray, a.ray_retries, fail)
     os.makedirs(out, exist_ok=True)
     held, holder = lock(out)
     if held is None:

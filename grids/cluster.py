@@ -40,7 +40,11 @@ try:
 except ImportError:  # optional: requirements-cluster.txt
     ray = None
 
+import metrics
+
+from . import records
 from .cells import REPO, Cell
+from .local import STOP, checkpoint_epoch, claim, status
 
 POLL = 0.5  # seconds between a task's looks at its script (checkpoint written? stop asked?)
 # not shipped to the nodes: outputs, history, pages; the cells need the scripts and checkpoints/
@@ -83,8 +87,6 @@ class _Store:
 
     def claim(self, cell: Cell):
         """(state, attempt, checkpoint epoch, tar of OUT/NAME to resume from or None): grids/local.py's rule."""
-        from .local import checkpoint_epoch, claim
-
         state = claim(cell, self.out)
         self.attempts[cell.name] = self.attempts.get(cell.name, 0) + 1
         d = os.path.join(self.out, cell.name)
@@ -153,8 +155,6 @@ class Watcher:
 def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: str) -> dict:
     """One cell on whichever node Ray chose (the task's body; Ray runs it again on another node when this
     one is lost)."""
-    from . import records
-
     started = time.time()
     if ray.get(store.stopping.remote()) is not None:
         return {"rc": None}
@@ -171,6 +171,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
         if not os.path.isfile(local):
             write_atomic(local, data)
         local_inputs[path] = local
+    back = {v: k for k, v in local_inputs.items()}  # this node's input paths -> the launcher's
     cell.args = [local_inputs.get(a, a) for a in cell.args]
     run_dir = os.path.join(root, "runs", node[:12], hashlib.sha256(out.encode()).hexdigest()[:12], cell.name)
     shutil.rmtree(run_dir, ignore_errors=True)  # an earlier attempt on this node
@@ -191,7 +192,6 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
 
     def send(final: bool):
         files = watcher.changed(final)
-        back = {v: k for k, v in local_inputs.items()}
         for name in ("args.json", "metrics.json"):  # the launcher's paths, not this node's scratch ones
             if name in files:
                 obj = json.loads(files[name])
@@ -219,11 +219,9 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
             last_ckpt = ckpt
             send(False)
     send(True)
-    args = json.loads(open(os.path.join(run_dir, "args.json")).read()) if os.path.isfile(
-        os.path.join(run_dir, "args.json")) else {}
-    hashes = records.inputs_of(args, os.getcwd())
-    for k, v in hashes.items():  # as the launcher names them
-        v["path"] = {l: p for p, l in local_inputs.items()}.get(v["path"], v["path"])
+    hashes = records.inputs_of(metrics.load_json(os.path.join(run_dir, "args.json")), os.getcwd())
+    for v in hashes.values():  # as the launcher names them
+        v["path"] = back.get(v["path"], v["path"])
     shutil.rmtree(run_dir, ignore_errors=True)  # all of it is in the launcher's output folder now
     os.remove(log)
     return {"rc": proc.returncode, "machine": records.machine(), "inputs": hashes,
@@ -233,16 +231,16 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
 class RayExecutor:
     """The executor behind --ray ADDRESS (the local executor's interface: grids/local.py)."""
 
-    def __init__(self, address: str, retries: int, threads: int, fail):
+    def __init__(self, address: str, retries: int, fail):
         if ray is None:
             fail("--ray needs Ray, which is not installed: pip install -r requirements-cluster.txt")
         if address.startswith("ray://"):
             fail(f"--ray {address}: Ray Client runs the launcher's part on the head, so the records would not come "
                  "back here; run ablation.py on a node of the cluster (the head, say) with --ray auto")
-        self.address, self.retries, self.threads, self.fail = address, retries, threads, fail
+        self.address, self.retries, self.fail = address, retries, fail
 
     def describe(self) -> str:
-        return f"Ray at {self.address}, {self.threads} CPU a cell, up to {self.retries} retries a cell"
+        return f"Ray at {self.address}, up to {self.retries} retries a cell"
 
     def connect(self, out: str):
         excludes = list(EXCLUDES)
@@ -260,15 +258,13 @@ class RayExecutor:
             self.fail(f"--ray {self.address}: cannot connect: {type(e).__name__}: {str(e).splitlines()[0][:300]}")
 
     def run(self, cells, out: str, threads: int, extra, finished):
-        from .local import STOP, status
-
         self.connect(out)
         if threading.current_thread() is threading.main_thread():
             STOP.install()  # again after ray.init, which sets handlers of its own
         try:
             cpus = ray.cluster_resources().get("CPU", 0)
             nodes = sum(n["Alive"] for n in ray.nodes())
-            print(f"  Ray: {nodes} nodes, {cpus:g} CPUs", flush=True)
+            print(f"  Ray: {nodes} nodes, {cpus:g} CPUs, {threads} a cell", flush=True)
             here = ray.get_runtime_context().get_node_id()
             store = ray.remote(num_cpus=0)(_Store).options(
                 scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote(out)
@@ -300,9 +296,8 @@ class RayExecutor:
                     if rc == 0:
                         inputs = r["inputs"]
                         if inputs is None:  # finished by an earlier attempt: the files it read, as recorded
-                            from . import records
-                            inputs = records.inputs_of(
-                                json.load(open(os.path.join(out, cell.name, "args.json"))), REPO)
+                            inputs = records.inputs_of(metrics.load_json(os.path.join(out, cell.name, "args.json")),
+                                                       REPO)
                         finished(cell, r["machine"], inputs)
                     resumed, secs = r.get("resumed_from"), r.get("seconds", 0.0)
                     print(f"  {cell.name}: {status(cell.name, rc, secs)}"

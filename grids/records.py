@@ -43,6 +43,14 @@ RECORD_SAMPLES = ("z", "s", "z_fixed", "traces", "s_low_range", "external_return
 
 
 def sha256(path: str) -> str:
+    """The file's sha256, read once per process while its size and mtime stay (a grid asks for the same
+    linearizer's hash for every cell, of the run directory and of the record)."""
+    st = os.stat(path)
+    return _sha256(os.path.abspath(path), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=None)
+def _sha256(path: str, size: int, mtime_ns: int) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -87,9 +95,8 @@ def code_version() -> dict:
 
 def write_provenance(run_dir: str, cell: Cell, machine_: dict, inputs: dict):
     """provenance.json in a finished run's directory: what made it (the record carries it on)."""
-    with open(os.path.join(run_dir, "provenance.json"), "w") as f:
-        json.dump({"script": cell.script, "inputs": inputs, "code": code_version(), "machine": machine_,
-                   "finished": time.strftime("%Y-%m-%d")}, f, indent=1)
+    write_json(os.path.join(run_dir, "provenance.json"), {"script": cell.script, "inputs": inputs, "code": code_version(),
+                                                          "machine": machine_, "finished": time.strftime("%Y-%m-%d")})
 
 
 def cpu_kind(run_dir: str):

@@ -175,7 +175,7 @@ def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
     costs = [r.cost for r in runs[:4]]  # the local runner starts the costliest first: DADS, DIAYN, VALOR, IBOL
     assert sorted(costs, reverse=True) == [costs[3], costs[1], costs[2], costs[0]]
     assert [r.group for r in G.compare_grid((1,), env="HalfCheetah", methods=["DADS", "IBOL"])] == ["DADS", "IBOL"]
-    hopper = G.compare_grid((1,), env="Hopper")  # the shipped Hopper linearizer (issue 34)
+    hopper = G.compare_grid((1,), env="Hopper")  # on the shipped Hopper linearizer
     assert [r.name for r in hopper] == ["hopper_ibol_s1", "hopper_diayn_s1", "hopper_valor_s1", "hopper_dads_s1"]
     assert {r.args[3] for r in hopper} == {"checkpoints/hopper_linearizer.pt2"}
     assert os.path.isfile(os.path.join(G.REPO, "checkpoints", "hopper_linearizer.pt2"))
@@ -353,8 +353,20 @@ def test_the_shipped_records_match_their_grids():
     assert all(not os.path.exists(os.path.join(r, "machine.json")) for r in found)
     assert sorted(os.path.basename(os.path.dirname(r)) for r in stale) == ["ibol_5000_x10output"] * 4
     assert all(d == ["eval_every is 800 in the record, 1000 now"] for d in stale.values())
-    text = "".join(open(os.path.join(r, f)).read() for r in found for f in ("args.json", "provenance.json"))
-    assert "/work/" not in text and "/tmp/" not in text and "note" not in text  # no machine paths, no notes
+    def strings(obj):  # every key and string value of a JSON document
+        if isinstance(obj, dict):
+            for k, v in obj.items():
+                yield k
+                yield from strings(v)
+        elif isinstance(obj, list):
+            for v in obj:
+                yield from strings(v)
+        elif isinstance(obj, str):
+            yield obj
+    texts = [t for r in found for f in ("args.json", "metrics.json", "provenance.json")
+             for t in strings(json.load(open(os.path.join(r, f))))]
+    assert not [t for t in texts if os.path.isabs(t)]  # every path relative: none of a machine's
+    assert "note" not in texts  # no notes beside the facts about the run
 
 
 def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path, monkeypatch):
