@@ -44,7 +44,6 @@ import functools
 import json
 import math
 import os
-import time
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -353,23 +352,62 @@ def load_inputs(args: Args):
     return env, skills, dim or env.action_space.shape[0]
 
 
+def sac_update(args: Args, nets: dict, optimizers: dict, mb: dict, control, epoch: int) -> dict:
+    """One SAC step on a minibatch: the critics, then the policy on the updated critics, each loss checked
+    finite before its backward pass, then Polyak averaging of the target Qs."""
+    device = mb["obs"].device
+    with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+        loss_q = q_loss(args, nets, mb)
+    control.check(epoch, {"losses/q": loss_q.item()})
+    optimizers["q"].zero_grad()
+    loss_q.backward()
+    optimizers["q"].step()
+    with runs.autocast(device, args.bf16):
+        loss_pi, log_pi = pi_loss(args, nets, mb)
+    info = {"losses/q": loss_q.item(), "losses/policy": loss_pi.item(), "losses/log_pi": log_pi.item()}
+    control.check(epoch, info)
+    optimizers["pi"].zero_grad()
+    loss_pi.backward()
+    optimizers["pi"].step()
+    with torch.no_grad():
+        for q, qt in (("q1", "q1_targ"), ("q2", "q2_targ")):
+            for p, pt in zip(nets[q].parameters(), nets[qt].parameters()):
+                pt.mul_(1 - args.tau).add_(args.tau * p)
+    return info
+
+
+def restore(ckpt: dict, path: str, nets: dict, optimizers: dict, env, rng, device):
+    """The networks, the optimizers, the random streams (the goals' too), the history and the buffer of a
+    checkpoint -> (epoch, history, buffer); a checkpoint that does not fit is one line and exit 2."""
+    try:
+        for k, net in nets.items():
+            net.load_state_dict(ckpt["model"][k])
+        for k, o in optimizers.items():
+            o.load_state_dict(ckpt["optimizer"][k])
+        runs.set_rng_state(ckpt["rng"], env.np_random, device)
+        rng.bit_generator.state = ckpt["rng"]["goals"]
+        return int(ckpt["epoch"]), [tuple(h) for h in ckpt["history"]], ckpt["buffer"]
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        env.close()
+        fail(runs.misfit(path, e))
+
+
 def main(args: Args):
-    ckpt, args_path = None, args.resume
-    if args.resume:  # the saved args, with --epochs as the only change
+    ckpt, ckpt_in = None, args.resume
+    if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = runs.resume_args(Args, args_path, "downstream", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, ckpt_in, "downstream", args.epochs, device=args.device)
         except ValueError as e:
             fail(str(e))
-        run_dir = os.path.dirname(os.path.abspath(args_path))
     args = resolve_args(args)
     env, skills, dim = load_inputs(args)  # refused before any run directory exists
     task = GoalTask(args.task)
-    if ckpt is None:
-        try:  # never an existing directory
-            run_dir = runs.new_run_dir(args, args.task, args.exp_name, args.controller, args.seed)
-        except ValueError as e:
-            env.close()
-            fail(str(e))
+    try:  # a fresh run never takes an existing directory
+        run_dir = (os.path.dirname(os.path.abspath(ckpt_in)) if ckpt else
+                   runs.new_run_dir(args, args.task, args.exp_name, args.controller, args.seed))
+    except ValueError as e:
+        env.close()
+        fail(str(e))
 
     runs.seed_everything(args.seed, args.threads)  # random, numpy, torch; the goals have their own generator
     rng = np.random.default_rng(args.seed + 1)
@@ -382,90 +420,64 @@ def main(args: Args):
     device = torch.device(args.device)  # --device: the networks and their updates
     for net in nets.values():
         net.to(device)
-    opt_pi = torch.optim.Adam(nets["pi"].parameters(), lr=args.lr)
-    opt_q = torch.optim.Adam([*nets["q1"].parameters(), *nets["q2"].parameters()], lr=args.lr)
-    start, history = 0, []  # history: (epoch mean return, epoch mean final distance) of every epoch
-    buffer = None  # the last --buffer meta transitions (None until the first epoch; --buffer 0: none)
-    if ckpt is not None:
-        try:
-            for k, net in nets.items():
-                net.load_state_dict(ckpt["model"][k])
-            opt_pi.load_state_dict(ckpt["optimizer"]["pi"])
-            opt_q.load_state_dict(ckpt["optimizer"]["q"])
-            runs.set_rng_state(ckpt["rng"], env.np_random, device)
-            rng.bit_generator.state = ckpt["rng"]["goals"]
-            start, history = int(ckpt["epoch"]), [tuple(h) for h in ckpt["history"]]
-            buffer = ckpt["buffer"]
-        except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            env.close()
-            fail(runs.misfit(args_path, e))
-        if start >= args.epochs:
-            env.close()
-            fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+    optimizers = {"pi": torch.optim.Adam(nets["pi"].parameters(), lr=args.lr),
+                  "q": torch.optim.Adam([*nets["q1"].parameters(), *nets["q2"].parameters()], lr=args.lr)}
+    # history: (epoch mean return, epoch mean final distance) of every epoch; buffer: the last --buffer meta
+    # transitions (None until the first epoch; --buffer 0: none)
+    start, history, buffer = (0, [], None) if ckpt is None else restore(ckpt, ckpt_in, nets, optimizers, env, rng,
+                                                                        device)
+    if ckpt is not None and start >= args.epochs:
+        env.close()
+        fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = runs.summary_writer(run_dir, args, start)
     control = runs.RunControl("downstream.py")
-    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
     if ckpt is not None:
-        control.saved(args_path, start)
+        control.saved(ckpt_in, start)
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)
+    steps_per_epoch = args.trajectories * env.horizon * env.macro_step
 
-    def checkpoint(epoch):  # never with non-finite weights
-        control.save(ckpt_path, epoch, nets, {
-            "algo": "downstream", "args": vars(args), "epoch": epoch, "history": history, "buffer": buffer,
-            "model": {k: n.state_dict() for k, n in nets.items()},
-            "optimizer": {"pi": opt_pi.state_dict(), "q": opt_q.state_dict()},
+    def checkpoint(epoch):  # atomic, and never with non-finite weights
+        control.save(os.path.join(run_dir, "checkpoint.pt"), epoch, nets, {
+            "algo": "downstream", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
+            "history": history, "buffer": buffer, "model": {k: n.state_dict() for k, n in nets.items()},
+            "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
             "rng": {**runs.rng_state(env.np_random, device), "goals": rng.bit_generator.state}})
 
-    steps_per_epoch = args.trajectories * env.horizon * env.macro_step
     bar = runs.progress("downstream.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    t0 = time.time()
     try:
         for epoch in bar:
+            done = epoch + 1
+            # collect
             batch, ret, dist = collect(args, env, task, nets, skills, dim, rng)
             history.append((float(ret.mean()), float(dist.mean())))
             if args.buffer:  # the small preset: this epoch's batch joins the last --buffer transitions
                 batch = buffer = remember(buffer, batch, args.buffer)
-            done = epoch + 1
+            # update (the random-z reference learns nothing); --paper: full-batch steps on this epoch's batch (I.4)
             info = {}
-            if args.controller != "random":  # the random-z reference learns nothing
-                for _ in range(args.grad_steps):  # --paper: full-batch steps on this epoch's batch (I.4)
-                    mb = batch
-                    if args.minibatch and args.minibatch < len(batch["obs"]):
-                        idx = torch.randint(len(batch["obs"]), (args.minibatch,))
-                        mb = {k: v[idx] for k, v in batch.items()}
-                    mb = {k: v.to(device) for k, v in mb.items()}  # the buffer stays on the CPU
-                    with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
-                        loss_q = q_loss(args, nets, mb)
-                    control.check(done, {"losses/q": loss_q.item()})  # a non-finite loss stops the run
-                    opt_q.zero_grad()
-                    loss_q.backward()
-                    opt_q.step()
-                    with runs.autocast(device, args.bf16):
-                        loss_pi, log_pi = pi_loss(args, nets, mb)  # on the updated critics
-                    info = {"losses/q": loss_q.item(), "losses/policy": loss_pi.item(), "losses/log_pi": log_pi.item()}
-                    control.check(done, info)
-                    opt_pi.zero_grad()
-                    loss_pi.backward()
-                    opt_pi.step()
-                    with torch.no_grad():  # Polyak averaging of the target Qs
-                        for q, qt in (("q1", "q1_targ"), ("q2", "q2_targ")):
-                            for p, pt in zip(nets[q].parameters(), nets[qt].parameters()):
-                                pt.mul_(1 - args.tau).add_(args.tau * p)
+            for _ in range(args.grad_steps if args.controller != "random" else 0):
+                mb = batch
+                if args.minibatch and args.minibatch < len(batch["obs"]):
+                    idx = torch.randint(len(batch["obs"]), (args.minibatch,))
+                    mb = {k: v[idx] for k, v in batch.items()}
+                info = sac_update(args, nets, optimizers, {k: v.to(device) for k, v in mb.items()}, control, done)
+            # log: the mean of the last --log-every epochs, and the learning curve
             if done % args.log_every == 0 or done == args.epochs:
                 recent = np.array(history[-args.log_every:])
-                sps = (done - start) * steps_per_epoch / (time.time() - t0)
-                for k, v in {**info, "charts/return": recent[:, 0].mean(), "charts/final_distance": recent[:, 1].mean(),
-                             "charts/SPS": sps}.items():
+                info.update({"charts/return": recent[:, 0].mean(), "charts/final_distance": recent[:, 1].mean(),
+                             "charts/SPS": (done - start) * steps_per_epoch / clock.elapsed()})
+                for k, v in info.items():
                     writer.add_scalar(k, v, done)
                 with open(os.path.join(run_dir, "curve.jsonl"), "a") as f:
                     f.write(json.dumps({"epoch": done, "env_steps": done * steps_per_epoch,
                                         "return": recent[:, 0].mean(), "final_distance": recent[:, 1].mean()}) + "\n")
                 bar.set_postfix(ret=f"{recent[:, 0].mean():.1f}", dist=f"{recent[:, 1].mean():.1f}",
-                                sps=f"{sps:.0f}", refresh=False)
+                                sps=f"{info['charts/SPS']:.0f}", refresh=False)
+            # checkpoint
             saved = done % args.checkpoint_every == 0 or done == args.epochs
             if saved:
                 checkpoint(done)
-            if control.stop and done < args.epochs:
+            if control.stop and done < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
                 if not saved:
                     checkpoint(done)
                 bar.close()
@@ -473,10 +485,8 @@ def main(args: Args):
     except pointenv.WorkerDied as e:
         bar.close()
         control.worker_died(e)
-    control.close()
-    writer.close()
-    bar.close()
-    env.close()
+    runs.close_all(control, writer, bar, env)
+    # evaluate: the mean return and final distance of the last --smooth epochs (appendix I.5)
     last = np.array(history[-args.smooth:])
     result = {"task": args.task, "controller": args.controller, "epoch": args.epochs,
               "env_steps": args.epochs * steps_per_epoch, "smoothed_return": float(last[:, 0].mean()),
@@ -486,7 +496,7 @@ def main(args: Args):
         json.dump(result, f, indent=1)
     print(f"{run_dir}: {args.task} {args.controller} epoch {args.epochs}  return {result['smoothed_return']:.2f}  "
           f"final distance {result['smoothed_final_distance']:.2f} (mean of the last {len(last)} epochs)  "
-          f"{time.time() - t0:.0f}s")
+          f"{clock.elapsed():.0f}s")
     return run_dir
 
 

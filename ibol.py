@@ -26,7 +26,12 @@ linearizer_sac.py) and states are normalized by an EMA (appendix I.4); --paper g
 (width 512, 64 trajectories, lr 1e-4, 1e4 epochs), the small preset is in PRESETS. A run on a linearizer
 also writes skill_policy.pt2 for downstream.py (appendix I.5); --capture-video renders 8 skills.
 --device cuda (or mps) puts the networks and losses on a GPU, the envs staying on the CPU; --bf16 autocasts
-their matrix products to bfloat16.
+their matrix products to bfloat16. The flags come in three groups: the run, the paper's hyperparameters, and
+how the authors' code does what the appendix leaves open, marked [parity] where only the parity tool
+(benchmarks/authors_parity.py) sets them and [study] where a grid of ablation.py varies them.
+
+The file follows the paper: the networks (appendix I.3), the terms of the objective (appendix B, J), the
+rollout and its L-sample marginal (I.4), the evaluation (I.6), then the loop (I.4).
 """
 
 from __future__ import annotations
@@ -50,139 +55,134 @@ import runs
 
 @dataclass
 class Args:
+    # the run ------------------------------------------------------------------------------------------
     env: str = "PointEnv"
     """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""
     linearizer: Optional[str] = None
     """linearizer.pt2 of a linearizer_sac.py run: IBOL acts with goals held for l steps of it (appendix H)"""
-    workers: int = 2
-    """processes stepping the linearized MuJoCo envs"""
     paper: bool = False
-    """the paper's sizes for the env (appendix I.3-I.4, J): epochs, width and trajectories per epoch"""
-    exp_name: str = "ibol"
-    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    """the paper's settings for the env (appendix I.3-I.4, J): epochs, width, trajectories, lr, init, normalizer"""
     seed: int = 1
     """seed of random, numpy, torch and the env"""
+    epochs: Optional[int] = None
+    """training epochs (default: the env preset, 800 on PointEnv; appendix J trains 5e3: --paper)"""
+    eval_every: int = 1000
+    """epochs between evaluations (metrics.json, traces.png); the last epoch always evaluates"""
+    eval_trajectories: int = 2000
+    """trajectories with z ~ r(z) for the metrics (appendix I.6: 2000)"""
+    capture_video: bool = False
+    """MuJoCo only, optional: at the end, skills.gif of 8 skills z (radius 1.5, 8 angles) rendered headless
+    (pointenv.record_video, about 1 minute)"""
+    exp_name: str = "ibol"
+    """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
+    run_dir: Optional[str] = None
+    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
+    checkpoint_every: int = 500
+    """epochs between (atomic) checkpoints; the last epoch always writes one"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
+    export_skills: bool = False
+    """with --resume on a linearizer run: only write its skill_policy.pt2 (downstream.py's input) from that
+    checkpoint, then exit"""
     threads: int = 2
     """torch CPU threads (docs/running.md); use 1 per run when running several runs side by side"""
+    workers: int = 2
+    """processes stepping the linearized MuJoCo envs"""
     device: Optional[Literal["cpu", "cuda", "mps"]] = None
     """where the networks, the losses and the L-sample marginal run (default cpu); the envs step on the CPU
     and the checkpoints are saved on it. On --resume: the run's own device unless given"""
     bf16: bool = False
     """bfloat16 autocast for the losses and the marginal (--device cpu or cuda); the Beta and Gaussian
     parameters stay float32; it pays only on hardware with bf16 matrix units"""
-    epochs: Optional[int] = None
-    """training epochs (default: the env preset, 800 on PointEnv; appendix J trains 5e3: --paper)"""
+
+    # the paper's hyperparameters (appendix I.3-I.4, J); None: the env preset (PRESETS, PAPER) ----------
     num_trajectories: Optional[int] = None
-    """trajectories sampled per epoch (appendix I.4: 64; default: the env preset)"""
+    """trajectories sampled per epoch (appendix I.4: 64)"""
     grad_steps: int = 4
     """gradient steps per epoch on the whole batch (appendix I.4: 4)"""
     lr: Optional[float] = None
-    """Adam learning rate (appendix J: 3e-4 on PointEnv; default: the env preset)"""
+    """Adam learning rate (appendix J: 3e-4 on PointEnv)"""
     hidden: Optional[int] = None
-    """width of every network (appendix J: 32 on PointEnv; default: the env preset)"""
+    """width of every network (appendix J: 32 on PointEnv; appendix I.3: 512 on MuJoCo)"""
     dim_z: int = 2
     """dimension of the skill z and of u (appendix J: 2-d skill latents)"""
     beta: Optional[float] = None
     """beta, weight of KL(p_phi(z|s_0:T) || r(z)) (appendix B eq. 2; J grid {2.25e-1, 2.25e-3, 0})"""
     lam: Optional[float] = None
     """lambda, weight of the auxiliary term log p_phi(u|s_0:T) (appendix J grid {1.5, 0.45, 0.15})"""
-    alpha_s: float = 1.0
-    """weight of the marginal entropy reward -log pi_s(g|s) in pi_s's return ([code] 1.0)"""
     num_u_samples: int = 100
     """L, samples of u for the marginal log pi_s(g|s) (appendix I.4: L = 100)"""
     num_z_samples: int = 16
     """K, samples z ~ p_phi(z|s_0:T) per trajectory ([code] 16)"""
-    recompute_marginal: bool = False
-    """re-estimate log pi_s(g|s) before each gradient step as the authors' code does; by default it is
-    estimated once per epoch, under the policy that sampled the batch"""
+    obs_norm: Optional[Literal["random", "ema", "ema-step", "none"]] = None
+    """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (PointEnv),
+    ema = an exponential moving average updated once an epoch over the batch (the small MuJoCo preset),
+    ema-step = [code] NormalizedEnvEx: each state updates its worker's average, then is normalized by it
+    (--paper on MuJoCo)"""
     no_u: bool = False
-    """drop u: LSTM sampling policy, exact log pi_s, no auxiliary term (appendix J, figure 8 row 4)"""
-    baseline: bool = False
-    """subtract the batch-mean return in REINFORCE (an extra: the authors' code uses no baseline)"""
+    """appendix J's ablation (figure 8, last row): drop u; an LSTM sampling policy, exact log pi_s, no
+    auxiliary term"""
+
+    # how the authors' code does what the appendix leaves open ([code]): for the parity tool
+    # (benchmarks/authors_parity.py) and the init studies (ablation.py init); None: the env preset ----------
     init: Optional[Literal["authors", "torch"]] = None
-    """weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the encoder's
-    heads; torch = PyTorch's default Linear init (default: the env preset, authors on PointEnv
-    and with --paper, torch for the small MuJoCo preset)"""
+    """[study] weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the
+    encoder's heads; torch = PyTorch's default Linear init (the small MuJoCo preset's)"""
     marginal_u: Optional[Literal["pair", "shared"]] = None
-    """u_j for the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code] iod.py:1092);
-    shared = one set of L samples for the whole batch (default: the env preset, pair on PointEnv and with
-    --paper, shared for the small MuJoCo preset)"""
+    """[study] u_j of the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code]
+    iod.py:1092); shared = one set of L samples for the whole batch (the small MuJoCo preset's)"""
+    encoder_scale_layer: Optional[Literal["hidden", "output"]] = None
+    """[study] the layer --encoder-mean-scale multiplies: hidden = the last hidden Linear, the one [code]
+    get_last_linear_layers()['mean'] resolves to; output = the output Linear (the small MuJoCo preset's)"""
     encoder_init_std: float = 0.1
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
     """scale of the initial weights of one layer of the encoder mean's MLP ([code] te_w_scale)"""
-    encoder_scale_layer: Optional[Literal["hidden", "output"]] = None
-    """the layer --encoder-mean-scale multiplies: hidden = the last hidden Linear, the one [code]
-    get_last_linear_layers()['mean'] resolves to (the default with --init authors); output = the output Linear
-    (the default with --init torch, the small MuJoCo preset's, and this repo's before issue 31)"""
-    obs_norm: Optional[Literal["random", "ema", "ema-step", "none"]] = None
-    """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (the
-    PointEnv default), ema = an exponential moving average updated once an epoch over the batch (the small
-    MuJoCo default), ema-step = [code] NormalizedEnvEx: each state updates its worker's average, then is
-    normalized by it (the --paper default on MuJoCo)"""
+    alpha_s: float = 1.0
+    """weight of the marginal entropy reward -log pi_s(g|s) in pi_s's return ([code] alpha, 1.0)"""
     ema_rate: float = 0.001
     """per-observation rate of the ema normalizers ([code] 0.001)"""
     norm_workers: int = 8
     """ema-step: sets of statistics, one per sampling worker of the authors' code ([code] --n_parallel 8)"""
+    recompute_marginal: bool = False
+    """[parity] re-estimate log pi_s(g|s) before each gradient step as the authors' code does; by default it
+    is estimated once per epoch, under the policy that sampled the batch (docs/ibol.md)"""
     encode_final_state: bool = True
-    """feed s_T to the encoder (appendix B: s_0:T); False feeds s_0..s_{T-1} as the authors' code does"""
-    eval_every: int = 1000
-    """epochs between evaluations (metrics.json, traces.png); the last epoch always evaluates"""
-    eval_trajectories: int = 2000
-    """trajectories with z ~ r(z) for the metrics (appendix I.6: 2000)"""
+    """feed s_T to the encoder (appendix B: s_0:T); [parity] False feeds s_0..s_{T-1} as the authors' code does"""
     eval_sample: bool = False
     """evaluate with actions sampled from pi_z instead of its mode"""
-    capture_video: bool = False
-    """MuJoCo only, optional: at the end, skills.gif of 8 skills z (radius 1.5, 8 angles) rendered headless
-    (pointenv.record_video, about 1 minute)"""
-    checkpoint_every: int = 500
-    """epochs between (atomic) checkpoints; the last epoch always writes one"""
-    run_dir: Optional[str] = None
-    """run directory (refused if it exists); default runs/{env}__{exp_name}__{seed}__{time}"""
-    resume: Optional[str] = None
-    """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
-    export_skills: bool = False
-    """with --resume on a linearizer run: only write its skill_policy.pt2 (downstream.py's input) from that
-    checkpoint, then exit"""
 
 
-# Env presets (appendix I.4, J): small defaults for two CPU cores, and what --paper changes. The small
-# MuJoCo preset keeps the paper's beta, lambda and EMA normalization at a budget two cores afford, with a
-# larger lr (at the paper's 1e-4 the encoder stayed at the prior) and PyTorch's init (the preset was tuned
-# with it); docs/ibol.md has the runs behind both. It shares the marginal's u across the batch: on the Ant
-# linearizer, seeds 1-3 to 3.84 M env steps, u per pair put one seed's skills on one line and trailed on the
-# mean from 1.44 M steps on (docs/ablation.md, issue 33); on PointEnv the two do not differ.
+# Env presets (appendix I.4, J): the small defaults for two CPU cores, and what --paper changes. The small
+# MuJoCo preset keeps the paper's beta, lambda and EMA normalization at a budget two cores afford, with lr
+# 1e-3, PyTorch's init, the x10 on the encoder's output Linear and one set of u for the marginal: the runs
+# behind each of these are in docs/ibol.md and docs/ablation.md.
 _MUJOCO_SMALL = dict(epochs=1000, num_trajectories=16, lr=1e-3, hidden=64, beta=1e-2, lam=2.0, obs_norm="ema",
-                     init="torch", marginal_u="shared")
+                     init="torch", marginal_u="shared", encoder_scale_layer="output")
+_AUTHORS = dict(init="authors", marginal_u="pair", encoder_scale_layer="hidden")  # [code]
 PRESETS = {
     "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random",
-                     init="authors", marginal_u="pair"),
+                     **_AUTHORS),
     **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, init="authors", obs_norm="ema-step",
-                  marginal_u="pair") for name in ("Ant", "HalfCheetah")},
-    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, init="authors", obs_norm="ema-step",
-                  marginal_u="pair") for name in ("Hopper", "Humanoid")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, obs_norm="ema-step", **_AUTHORS)
+       for name in ("Ant", "HalfCheetah")},
+    **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, obs_norm="ema-step", **_AUTHORS)
+       for name in ("Hopper", "Humanoid")},
 }
 BETA_EPS = 1e-6  # [code] Beta samples clipped into [eps, 1 - eps]
 LOG_MIN_STD = math.log(1e-6)  # [code] garage's Gaussian modules: min_std 1e-6 on the encoder's std
-
-
-# ----------------------------------------------------------------------------------------------------
-# helpers
-fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr, exit status 2
-# what a run saved before these flags existed was trained with: its checkpoint resumes, and its record
+# what a checkpoint or record saved before these fields existed was trained with: it resumes, and its record
 # (grids/migrate.py) matches, as that run (norm_workers acts only with --obs-norm ema-step, added with it)
 OLDER_ARGS = {"init": "torch", "marginal_u": "shared", "encoder_scale_layer": "output", "norm_workers": 8}
+fail = functools.partial(runs.fail, "ibol.py")  # fail(msg): one line on stderr, exit status 2
 
 
 def resolve_args(args: Args) -> Args:
     """Validate and fill the env preset into every field left at None (the one place for derived values)."""
     runs.apply_presets(args, "ibol.py", PRESETS, PAPER)  # the fields left at None
-    if args.encoder_scale_layer is None:  # the authors' placement goes with their init (docs/ibol.md)
-        args.encoder_scale_layer = "hidden" if args.init == "authors" else "output"
     runs.check_args(args, "ibol.py", counts=("epochs", "num_trajectories", "grad_steps", "hidden", "dim_z",
                                              "num_u_samples", "num_z_samples", "threads", "eval_every",
                                              "checkpoint_every", "workers", "eval_trajectories", "norm_workers"),
@@ -488,8 +488,7 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
     # R(tau) = mean_t[log pi_z - alpha_s log pi_s_hat] - beta KL + lambda log p_phi(u | s_0:T): the integrand
     # of main-paper eq. (4) (appendix B eq. 1-2) plus appendix J's term. (log_p_u is 0 with --no-u.)
     ret = (time_mean(log_pi_z - args.alpha_s * log_pi_s_hat) - args.beta * kl + args.lam * log_p_u).detach()  # (N,)
-    adv = ret - ret.mean() if args.baseline else ret
-    loss_s = -(time_sum(log_pi_s) * adv).mean()  # -mean_n [sum_t log pi_s(g_t | s_t, u)] R(tau_n)
+    loss_s = -(time_sum(log_pi_s) * ret).mean()  # -mean_n [sum_t log pi_s(g_t | s_t, u)] R(tau_n)
 
     log_pi_s_hat_mean = log_pi_s_hat.mean() if alive is None else time_mean(log_pi_s_hat).mean()
     info = {"losses/encoder_skill": loss_ez.item(), "losses/sampling_policy": loss_s.item(),
@@ -500,7 +499,7 @@ def ibol_losses(args: Args, nets: dict, batch: dict, log_scale: float):
 
 
 # ----------------------------------------------------------------------------------------------------
-# rollouts
+# the rollout and the evaluation (appendix I.4, I.6)
 def to_action(x: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> np.ndarray:
     return (low + (high - low) * x).cpu().numpy()  # the env steps on the CPU
 
@@ -611,75 +610,86 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
 
 
 # ----------------------------------------------------------------------------------------------------
+# the loop (appendix I.4): collect, 4 gradient steps, log, evaluate, checkpoint
+def update(args: Args, nets: dict, optimizer, batch: dict, log_scale: float, control, epoch: int) -> dict:
+    """Appendix I.4: args.grad_steps Adam steps on the whole batch, the losses recomputed at each. One Adam over
+    the three networks equals the authors' three (its state is per parameter), and one backward of
+    loss_ez + loss_s gives each network only its own gradient (pi_s's return is detached)."""
+    for _ in range(args.grad_steps):
+        with runs.autocast(batch["obs"].device, args.bf16):  # --bf16: the forward passes in bfloat16
+            loss, info = ibol_losses(args, nets, batch, log_scale)
+        control.check(epoch, info)  # a non-finite term stops the run before its backward pass
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return info
+
+
+def restore(ckpt: dict, path: str, nets: dict, optimizer, env, device) -> int:
+    """The networks, the optimizer and the random streams of a checkpoint -> its epoch (a checkpoint that does
+    not fit these networks is one line and exit 2)."""
+    try:
+        for k, net in nets.items():
+            net.load_state_dict(ckpt["model"][k])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        runs.set_rng_state(ckpt["rng"], env.np_random, device)
+        return int(ckpt["epoch"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        fail(runs.misfit(path, e))
+
+
 def main(args: Args):
-    ckpt, args_path = None, args.resume
-    export_only = args.export_skills
-    if export_only and not args.resume:
+    ckpt, ckpt_in = None, args.resume
+    if args.export_skills and not args.resume:
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
-    if args.resume:  # the saved args, with --epochs as the only change
+    if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = runs.resume_args(Args, args_path, "ibol", args.epochs, device=args.device,
-                                          defaults=OLDER_ARGS)
+            export_only, device = args.export_skills, args.device
+            ckpt, args = runs.resume_args(Args, ckpt_in, "ibol", args.epochs, device=device, defaults=OLDER_ARGS)
+            args.export_skills = export_only
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
-        run_dir = os.path.dirname(os.path.abspath(args_path))
     args = resolve_args(args)
     try:  # the env first: a missing or foreign linearizer is refused before any run directory exists
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
     except ValueError as e:  # unknown env, missing or foreign linearizer, bad macro step
         fail(str(e))
-    if ckpt is None:
-        try:  # never an existing directory
-            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
-        except ValueError as e:
-            env.close()
-            fail(str(e))
+    try:  # a fresh run never takes an existing directory
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in)) if ckpt else runs.new_run_dir(args, args.env, args.exp_name,
+                                                                                           args.seed)
+    except ValueError as e:
+        env.close()
+        fail(str(e))
 
     runs.seed_everything(args.seed, args.threads)  # random, numpy, torch; then the action space's
     env.action_space.seed(args.seed)
     device = torch.device(args.device)  # --device: networks, batch and losses; the env stays on the CPU
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
-    log_scale = -float(torch.log(high - low).sum())
+    log_scale = -float(torch.log(high - low).sum())  # the Jacobian of x in (0, 1) -> g (ibol_losses)
     nets = {k: net.to(device) for k, net in make_nets(args, env).items()}
-    # One Adam over all three networks equals the authors' three Adams (its state is per parameter), and
-    # one backward of loss_ez + loss_s gives each network only its own gradient (the return is detached).
-    params = [p for net in nets.values() for p in net.parameters()]
-    optimizer = torch.optim.Adam(params, lr=args.lr)
-    start = 0
-    if ckpt is not None:
-        try:
-            for k, net in nets.items():
-                net.load_state_dict(ckpt["model"][k])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            runs.set_rng_state(ckpt["rng"], env.np_random, device)
-            start = int(ckpt["epoch"])
-        except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(runs.misfit(args_path, e))
-        if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
-            env.close()
-            if not args.linearizer:
-                fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
-            print(f"wrote {export_skill_policy(args, env, nets['pi_z'], nets['obs_norm'], low, high, start, run_dir)}")
-            return run_dir
-        if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
-            fail(f"{args_path} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+    optimizer = torch.optim.Adam([p for net in nets.values() for p in net.parameters()], lr=args.lr)
+    start = 0 if ckpt is None else restore(ckpt, ckpt_in, nets, optimizer, env, device)
+    if ckpt is not None and args.export_skills:  # the skill policy of this checkpoint, nothing trained
+        env.close()
+        if not args.linearizer:
+            fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
+        print(f"wrote {export_skill_policy(args, env, nets['pi_z'], nets['obs_norm'], low, high, start, run_dir)}")
+        return run_dir
+    if ckpt is not None and (start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start)):
+        fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = runs.summary_writer(run_dir, args, start)
     control = runs.RunControl("ibol.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
-    ckpt_path = os.path.join(run_dir, "checkpoint.pt")
     if ckpt is not None:
-        control.saved(args_path, start)
+        control.saved(ckpt_in, start)
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
+    steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
 
-    def checkpoint(epoch):  # never with non-finite weights
-        control.save(ckpt_path, epoch, nets, {
+    def checkpoint(epoch):  # atomic, and never with non-finite weights
+        control.save(os.path.join(run_dir, "checkpoint.pt"), epoch, nets, {
             "algo": "ibol", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
             "model": {k: n.state_dict() for k, n in nets.items()}, "optimizer": optimizer.state_dict(),
             "rng": runs.rng_state(env.np_random, device)})
-
-    steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step  # env steps
-    bar = runs.progress("ibol.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
-    result = None
 
     def run_evaluation(done):
         with clock.excluding():
@@ -688,24 +698,18 @@ def main(args: Args):
         metrics.log_result(writer, result, done)
         return result
 
+    bar, result = runs.progress("ibol.py", start, args.epochs), None  # tqdm on a terminal, else a line a minute
     try:
         for epoch in bar:
-            batch = collect(args, env, nets, low, high)
             done = epoch + 1
-            for _ in range(args.grad_steps):  # appendix I.4: 4 steps on the whole batch, rewards recomputed
-                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
-                    loss, info = ibol_losses(args, nets, batch, log_scale)
-                control.check(done, info)  # a non-finite term stops the run before its backward pass
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-            sps = (done - start) * steps_per_epoch / clock.elapsed()
+            batch = collect(args, env, nets, low, high)
+            info = update(args, nets, optimizer, batch, log_scale, control, done)
             if done % 10 == 0 or done == args.epochs:
+                info["charts/SPS"] = (done - start) * steps_per_epoch / clock.elapsed()
                 for k, v in info.items():
                     writer.add_scalar(k, v, done)
-                writer.add_scalar("charts/SPS", sps, done)
                 bar.set_postfix(ret=f"{info['losses/return']:.2f}", log_pi_z=f"{info['losses/log_pi_z']:.2f}",
-                                kl=f"{info['losses/kl_z']:.2f}", sps=f"{sps:.0f}", refresh=False)
+                                kl=f"{info['losses/kl_z']:.2f}", sps=f"{info['charts/SPS']:.0f}", refresh=False)
             saved = done % args.checkpoint_every == 0 or done == args.epochs
             if saved:
                 checkpoint(done)
@@ -721,10 +725,7 @@ def main(args: Args):
     except pointenv.WorkerDied as e:
         bar.close()
         control.worker_died(e)
-    control.close()
-    writer.close()
-    bar.close()
-    env.close()
+    runs.close_all(control, writer, bar, env)
     if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
         path = export_skill_policy(args, env, nets["pi_z"], nets["obs_norm"], low, high, result["epoch"], run_dir)
         print(f"wrote {path}")

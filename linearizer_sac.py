@@ -47,7 +47,6 @@ import functools
 import json
 import math
 import os
-import time
 from dataclasses import dataclass
 from typing import Literal, Optional
 
@@ -292,9 +291,42 @@ def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int
 
 
 # ----------------------------------------------------------------------------------------------------
-def normalize_reward(r: torch.Tensor, mean: float, var: float, env: str) -> torch.Tensor:
-    """--reward-norm: (r - mean) / std, or r / std on the envs whose episodes end (TERMINATES)."""
-    return (r - (0.0 if env in TERMINATES else mean)) / math.sqrt(var + 1e-8)
+# the data SAC learns from: transitions with their rewards, a replay buffer, the reward normalizer
+def transitions(args: Args, states: torch.Tensor, actions: torch.Tensor, alive: torch.Tensor, goals: torch.Tensor,
+                mean: torch.Tensor, std: torch.Tensor, gd: list) -> tuple[dict, torch.Tensor]:
+    """An epoch's episodes -> its live transitions {obs, goal, a, r, next, done} (each (M, .), M the live steps)
+    and the rewards per step (n, T) for the logs. The reward (appendix H) is computed on normalized states over
+    the goal dims; [code] the time-limit step is terminal, and so is the step into a termination."""
+    n, horizon = alive.shape
+    states_n = (states - mean) / std
+    reward = inner_product_reward if args.reward == "inner" else euclidean_reward
+    rewards = reward(states_n[..., gd], goals, args.macro_step) + args.alive_bonus  # (n, T)
+    done = torch.zeros_like(rewards)
+    done[:, -1] = 1.0  # [code] the time-limit step is terminal
+    done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(n, 1)], 1))  # a termination
+    keep = alive.reshape(-1) > 0
+    dim, act_dim = states.shape[-1], actions.shape[-1]
+    flat = {"obs": states[:, :-1].reshape(-1, dim), "goal": goals[:, None].expand(-1, horizon, -1).reshape(-1, len(gd)),
+            "a": actions.reshape(-1, act_dim), "r": rewards.reshape(-1, 1), "next": states[:, 1:].reshape(-1, dim),
+            "done": done.reshape(-1, 1)}
+    return {k: x[keep] for k, x in flat.items()}, rewards
+
+
+class RewardNormalizer:
+    """--reward-norm ([code]): an EMA of the batch reward mean and variance, updated once an epoch before use;
+    r -> (r - mean) / std, or r / std on the envs whose episodes end (TERMINATES)."""
+
+    def __init__(self, rate: float, env: str, stats=(None, None)):
+        self.rate, self.env = rate, env
+        self.mean, self.var = stats
+
+    def update(self, r: torch.Tensor):
+        bm, bv = r.mean().item(), r.var().item()
+        self.mean = bm if self.mean is None else self.rate * self.mean + (1 - self.rate) * bm
+        self.var = bv if self.var is None else self.rate * self.var + (1 - self.rate) * bv
+
+    def __call__(self, r: torch.Tensor) -> torch.Tensor:
+        return (r - (0.0 if self.env in TERMINATES else self.mean)) / math.sqrt(self.var + 1e-8)
 
 
 def random_state_stats(env_name: str, n: int, seed: int, length: int = 50):
@@ -434,9 +466,10 @@ def export_linearizer(actor: Actor, args: Args, path: str):
 
 
 # ----------------------------------------------------------------------------------------------------
+# SAC (appendix I.4)
 def critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha):
     """0.5 MSE of both Q functions to r + gamma (1 - d) (min Q'(s', a') - alpha log pi(a' | s'))."""
-    obs, goal, a, r, nxt, done = batch
+    obs, goal, a, r, nxt, done = (batch[k] for k in ("obs", "goal", "a", "r", "next", "done"))
     with torch.no_grad():
         a2, logp2 = actor.sample(nxt, goal)
         target = r + args.gamma * (1 - done) * (torch.min(q1_t(nxt, goal, a2), q2_t(nxt, goal, a2)) - alpha * logp2)
@@ -445,7 +478,7 @@ def critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha):
 
 def actor_loss(batch, actor, q1, q2, alpha):
     """E[alpha log pi(a | s) - min Q(s, a)], a ~ pi reparameterized; also returns log pi (detached)."""
-    obs, goal = batch[0], batch[1]
+    obs, goal = batch["obs"], batch["goal"]
     a, logp = actor.sample(obs, goal)
     return (alpha * logp - torch.min(q1(obs, goal, a), q2(obs, goal, a))).mean(), logp.detach()
 
@@ -463,6 +496,51 @@ def soft_update(tau: float, *pairs):
             pt.mul_(1 - tau).add_(tau * p)
 
 
+def sac_update(args: Args, batch: dict, nets: dict, optimizers: dict, log_alpha, target_entropy: float,
+               control, epoch: int) -> dict:
+    """One SAC step on a minibatch {obs, goal, a, r, next, done} (r normalized, r and done (B,)): [code] the Q
+    functions, then the policy, then alpha, each loss checked finite before its backward pass; with
+    --target-update step, the target networks follow."""
+    actor, q1, q2, q1_t, q2_t = (nets[k] for k in ("actor", "q1", "q2", "q1_t", "q2_t"))
+    device = log_alpha.device
+    alpha = log_alpha.exp().detach()
+
+    def step(optimizer, name, loss):
+        control.check(epoch, {name: loss.item()})
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+        q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)
+    step(optimizers["q"], "losses/q", q_loss)
+    with runs.autocast(device, args.bf16):
+        pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
+    step(optimizers["pi"], "losses/policy", pi_loss)
+    step(optimizers["alpha"], "losses/alpha_loss", alpha_loss(log_alpha, logp, target_entropy))
+    if args.target_update == "step":
+        soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+    return {"losses/q": q_loss.item(), "losses/policy": pi_loss.item(), "losses/log_pi": logp.mean().item()}
+
+
+def restore(ckpt: dict, path: str, nets: dict, optimizers: dict, log_alpha, buffer, rng, device):
+    """Everything the next epoch reads: the networks, alpha, the optimizers, the buffer, the random streams ->
+    (the epoch, the reward statistics); a checkpoint that does not fit is one line and exit 2."""
+    try:
+        for k, m in nets.items():
+            m.load_state_dict(ckpt["model"][k])
+        for k, o in optimizers.items():
+            o.load_state_dict(ckpt["optimizer"][k])
+        with torch.no_grad():
+            log_alpha.copy_(ckpt["model"]["log_alpha"])
+        if buffer is not None:
+            buffer.load(ckpt)
+        runs.set_rng_state(ckpt["rng"], rng, device)
+        return int(ckpt["epoch"]), ckpt["reward_stats"]
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        fail(runs.misfit(path, e))
+
+
 def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
@@ -471,13 +549,11 @@ def main(args: Args):
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
-    if ckpt is not None:
-        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
-    else:
-        try:  # never an existing directory
-            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
-        except ValueError as e:
-            fail(str(e))
+    try:  # a fresh run never takes an existing directory
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in)) if ckpt else runs.new_run_dir(args, args.env, args.exp_name,
+                                                                                           args.seed)
+    except ValueError as e:
+        fail(str(e))
 
     runs.seed_everything(args.seed, args.threads)
     rng = np.random.default_rng(args.seed)
@@ -489,11 +565,11 @@ def main(args: Args):
     # the training rollouts' envs: stepped here, or by --workers processes (the same states either way)
     envs = (pointenv.LinearizedBatch(args.env, None, args.seed, min(args.workers, args.trajectories), macro_step=1)
             if args.workers > 1 else [pointenv.make_mujoco(args.env) for _ in range(args.trajectories)])
-
     if ckpt is not None and "stats" in ckpt:  # the same statistics, without the random rollouts
         mean, std = ckpt["stats"]["mean"], ckpt["stats"]["std"]
     else:
         mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
+
     device = torch.device(args.device)  # --device: the networks and their updates; rollouts stay on the CPU
     inputs = Inputs(mean, std, loc)
     gd = goal_dims(args, dim)
@@ -501,170 +577,116 @@ def main(args: Args):
     q1, q2, q1_t, q2_t = (QNet(inputs, dim, len(gd), act_dim, args.hidden) for _ in range(4))
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
-    for m in (actor, q1, q2, q1_t, q2_t):  # the shared Inputs move once, with the first of them
+    nets = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
+    for m in nets.values():  # the shared Inputs move once, with the first of them
         m.to(device)
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim  # appendix I.4: -dim(A)/2
-    q_opt = torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], lr=args.lr)
-    pi_opt = torch.optim.Adam(actor.net.parameters(), lr=args.lr)
-    a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
+    optimizers = {"q": torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], lr=args.lr),
+                  "pi": torch.optim.Adam(actor.net.parameters(), lr=args.lr),
+                  "alpha": torch.optim.Adam([log_alpha], lr=args.lr)}
+    buffer = (runs.ReplayBuffer(args.buffer_size, {"obs": dim, "goal": len(gd), "a": act_dim, "r": 1, "next": dim,
+                                                   "done": 1}) if args.replay_buffer else None)
+    start, reward_stats = (0, (None, None)) if ckpt is None else restore(ckpt, ckpt_in, nets, optimizers, log_alpha,
+                                                                         buffer, rng, device)
+    if ckpt is not None and (start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start)):
+        fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+    reward_norm = RewardNormalizer(args.reward_ema, args.env, reward_stats) if args.reward_norm else None
 
-    buffer, buf_n, buf_i = None, 0, 0
-    if args.replay_buffer:
-        buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
-                  (("obs", dim), ("goal", len(gd)), ("a", act_dim), ("r", 1), ("next", dim), ("done", 1))}
-    r_mean, r_var = None, None  # EMA of the reward statistics without a buffer
-    models = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
-    optimizers = {"q": q_opt, "pi": pi_opt, "alpha": a_opt}
+    writer = runs.summary_writer(run_dir, args, start)
     control = runs.RunControl("linearizer_sac.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
-    ckpt_path, start = os.path.join(run_dir, "checkpoint.pt"), 0
-    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
-        try:
-            for k, m in models.items():
-                m.load_state_dict(ckpt["model"][k])
-            for k, o in optimizers.items():
-                o.load_state_dict(ckpt["optimizer"][k])
-            with torch.no_grad():
-                log_alpha.copy_(ckpt["model"]["log_alpha"])
-            if buffer is not None:
-                buf_n, buf_i = ckpt["buffer_n"], ckpt["buffer_i"]
-                for k, v in buffer.items():
-                    v[:buf_n] = ckpt["buffer"][k]
-            r_mean, r_var = ckpt["reward_stats"]
-            runs.set_rng_state(ckpt["rng"], rng, device)
-            start = int(ckpt["epoch"])
-        except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(runs.misfit(ckpt_in, e))
-        if start > args.epochs or (start == args.epochs and metrics.metrics_epoch(run_dir) == start):
-            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
+    if ckpt is not None:
         control.saved(ckpt_in, start)
+    lin_path = os.path.join(run_dir, "linearizer.pt2")
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
 
     def cpu_actor():
         """The actor itself on the CPU, else a CPU copy: rollouts and the export run on the CPU."""
         return actor if device.type == "cpu" else copy.deepcopy(actor).cpu()
 
     def checkpoint(epoch):
-        weights = {**models, "log_alpha": log_alpha.detach()}
+        weights = {**nets, "log_alpha": log_alpha.detach()}
         control.check_weights(epoch, weights)  # never export non-finite weights
         export_linearizer(cpu_actor(), args, lin_path)
-        control.save(ckpt_path, epoch, weights, {
-            "algo": "linearizer_sac", "args": vars(args), "epoch": epoch,
-            "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
+        control.save(os.path.join(run_dir, "checkpoint.pt"), epoch, weights, {
+            "algo": "linearizer_sac", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
+            "model": {**{k: m.state_dict() for k, m in nets.items()}, "log_alpha": log_alpha.detach()},
             "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
-            "buffer": None if buffer is None else {k: v[:buf_n].clone() for k, v in buffer.items()},
-            "buffer_n": buf_n, "buffer_i": buf_i,
-            "reward_stats": (r_mean, r_var), "stats": {"mean": mean, "std": std},
-            "rng": runs.rng_state(rng, device)})
+            **(buffer.state() if buffer is not None else {"buffer": None, "buffer_n": 0, "buffer_i": 0}),
+            "reward_stats": (None, None) if reward_norm is None else (reward_norm.mean, reward_norm.var),
+            "stats": {"mean": mean, "std": std}, "rng": runs.rng_state(rng, device)})
 
-    writer = runs.summary_writer(run_dir, args, start)
-    lin_path = os.path.join(run_dir, "linearizer.pt2")
-    steps = args.trajectories * horizon
-    t0, result = time.time(), None
-    bar = runs.progress("linearizer_sac.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
+    def run_evaluation(done):
+        with clock.excluding():
+            result = evaluate(args, lin_path, run_dir, done)
+        writer.add_scalar("eval/coverage", result["coverage"], done)
+        writer.add_scalar("eval/coverage_random", result["coverage_random"], done)
+        return result
+
+    steps_per_epoch = args.trajectories * horizon
+    bar, result = runs.progress("linearizer_sac.py", start, args.epochs), None  # tqdm, else a line a minute
     try:
         for epoch in bar:
+            done = epoch + 1
+            # collect: one episode per goal, the goal drawn once per episode from 2 Beta(a, a) - 1 ([code])
             a_ = args.goal_prior_beta
             goals = torch.as_tensor(2 * rng.beta(a_, a_, (args.trajectories, len(gd))) - 1, dtype=torch.float32)
-            states, actions, alive = collect(envs, cpu_actor(), goals, rng.integers(0, 2**31 - 1, args.trajectories), horizon)
-            states_n = (states - mean) / std
-            if args.reward == "inner":
-                rewards = inner_product_reward(states_n[..., gd], goals, args.macro_step)
-            else:
-                rewards = euclidean_reward(states_n[..., gd], goals, args.macro_step)
-            rewards = rewards + args.alive_bonus
-            done = torch.zeros_like(rewards)
-            done[:, -1] = 1.0  # [code] the time-limit step is terminal
-            done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(len(alive), 1)], 1))  # termination
-            keep = alive.reshape(-1) > 0
-            flat = [states[:, :-1].reshape(-1, dim)[keep], goals[:, None].expand(-1, horizon, -1).reshape(-1, len(gd))[keep],
-                    actions.reshape(-1, act_dim)[keep], rewards.reshape(-1, 1)[keep], states[:, 1:].reshape(-1, dim)[keep],
-                    done.reshape(-1, 1)[keep]]
+            states, actions, alive = collect(envs, cpu_actor(), goals, rng.integers(0, 2**31 - 1, args.trajectories),
+                                             horizon)
+            flat, rewards = transitions(args, states, actions, alive, goals, mean, std, gd)
             if buffer is not None:
-                m = len(flat[0])
-                idx = (torch.arange(m) + buf_i) % args.buffer_size
-                for k, v in zip(buffer, flat):
-                    buffer[k][idx] = v
-                buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
-            if args.reward_norm:  # [code] EMA of the batch reward mean/variance, updated before use
-                bm, bv = flat[3].mean().item(), flat[3].var().item()
-                r_mean = bm if r_mean is None else args.reward_ema * r_mean + (1 - args.reward_ema) * bm
-                r_var = bv if r_var is None else args.reward_ema * r_var + (1 - args.reward_ema) * bv
-            if args.reward_norm and buffer is None:
-                flat[3] = normalize_reward(flat[3], r_mean, r_var, args.env)
+                buffer.add(flat)
+            if reward_norm is not None:
+                reward_norm.update(flat["r"])
+                if buffer is None:  # the fresh batch, normalized once; the buffer's at each sample
+                    flat["r"] = reward_norm(flat["r"])
+            # update: args.grad_steps SAC steps, from the buffer or on the whole fresh batch
             for _ in range(args.grad_steps):
-                if buffer is not None:
-                    j = torch.randint(0, buf_n, (args.batch_size,))
-                    batch = [buffer[k][j] for k in buffer]
-                    if args.reward_norm:  # the buffer keeps raw rewards; scale them by the current statistics
-                        batch[3] = normalize_reward(batch[3], r_mean, r_var, args.env)
-                else:
-                    batch = list(flat)
-                batch[3], batch[5] = batch[3].squeeze(-1), batch[5].squeeze(-1)
-                batch = [b.to(device) for b in batch]  # the same tensors on the CPU
-                alpha = log_alpha.exp().detach()
-                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
-                    q_loss = critic_loss(args, batch, actor, q1, q2, q1_t, q2_t, alpha)  # [code] order: Q, policy, alpha
-                control.check(epoch + 1, {"losses/q": q_loss.item()})  # before any backward pass
-                q_opt.zero_grad()
-                q_loss.backward()
-                q_opt.step()
-                with runs.autocast(device, args.bf16):
-                    pi_loss, logp = actor_loss(batch, actor, q1, q2, alpha)
-                control.check(epoch + 1, {"losses/policy": pi_loss.item()})
-                pi_opt.zero_grad()
-                pi_loss.backward()
-                pi_opt.step()
-                a_loss = alpha_loss(log_alpha, logp, target_entropy)
-                control.check(epoch + 1, {"losses/alpha_loss": a_loss.item()})
-                a_opt.zero_grad()
-                a_loss.backward()
-                a_opt.step()
-                if args.target_update == "step":
-                    soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-            if args.target_update == "epoch":  # [code] target networks once per epoch
+                batch = buffer.sample(args.batch_size) if buffer is not None else dict(flat)
+                if buffer is not None and reward_norm is not None:  # raw rewards in, the current statistics
+                    batch["r"] = reward_norm(batch["r"])
+                batch["r"], batch["done"] = batch["r"].squeeze(-1), batch["done"].squeeze(-1)
+                info = sac_update(args, {k: b.to(device) for k, b in batch.items()}, nets, optimizers, log_alpha,
+                                  target_entropy, control, done)
+            if args.target_update == "epoch":  # [code] the target networks once per epoch
                 soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-            done_epochs = epoch + 1
-            if done_epochs % 10 == 0 or done_epochs == args.epochs:
-                sps = (done_epochs - start) * steps / (time.time() - t0)
+            # log
+            if done % 10 == 0 or done == args.epochs:
                 moved = (states[:, -1, list(loc)] - states[:, 0, list(loc)]).norm(dim=-1).mean().item()
-                for k, v in (("losses/q", q_loss.item()), ("losses/policy", pi_loss.item()),
-                             ("losses/alpha", log_alpha.exp().item()), ("losses/log_pi", logp.mean().item()),
-                             ("charts/reward", rewards.sum(1).mean().item()), ("charts/distance_moved", moved),
-                             ("charts/SPS", sps)):
-                    writer.add_scalar(k, v, done_epochs)
-                bar.set_postfix(ret=f"{rewards.sum(1).mean().item():.2f}", moved=f"{moved:.2f}",
-                                alpha=f"{log_alpha.exp().item():.3f}", q=f"{q_loss.item():.3g}",
-                                pi=f"{pi_loss.item():.3g}", sps=f"{sps:.0f}", refresh=False)
-            last = done_epochs == args.epochs
-            evaluating = last or (args.eval_every and done_epochs % args.eval_every == 0)
-            saved = done_epochs % args.checkpoint_every == 0 or evaluating  # the evaluation reads the export
+                info.update({"losses/alpha": log_alpha.exp().item(), "charts/reward": rewards.sum(1).mean().item(),
+                             "charts/distance_moved": moved,
+                             "charts/SPS": (done - start) * steps_per_epoch / clock.elapsed()})
+                for k, v in info.items():
+                    writer.add_scalar(k, v, done)
+                bar.set_postfix(ret=f"{info['charts/reward']:.2f}", moved=f"{moved:.2f}",
+                                alpha=f"{info['losses/alpha']:.3f}", q=f"{info['losses/q']:.3g}",
+                                pi=f"{info['losses/policy']:.3g}", sps=f"{info['charts/SPS']:.0f}", refresh=False)
+            # evaluate and checkpoint (the evaluation reads the epoch's export, so it checkpoints first)
+            last = done == args.epochs
+            evaluating = last or (args.eval_every and done % args.eval_every == 0)
+            saved = done % args.checkpoint_every == 0 or evaluating
             if saved:
-                checkpoint(done_epochs)
+                checkpoint(done)
             if evaluating:
-                result = evaluate(args, lin_path, run_dir, done_epochs)
-                writer.add_scalar("eval/coverage", result["coverage"], done_epochs)
-                writer.add_scalar("eval/coverage_random", result["coverage_random"], done_epochs)
+                result = run_evaluation(done)
             if control.stop and not last:  # Ctrl-C or SIGTERM: stop at this epoch boundary, with its checkpoint
                 if not saved:
-                    checkpoint(done_epochs)
+                    checkpoint(done)
                 bar.close()
-                control.stopped(done_epochs)
+                control.stopped(done)
         if result is None:  # resumed from the last checkpoint of a run stopped during its final evaluation
-            result = evaluate(args, lin_path, run_dir, args.epochs)
+            result = run_evaluation(args.epochs)
     except pointenv.WorkerDied as e:  # a LinearizedBatch worker: the rollouts' (--workers N > 1) or the evaluation's
         bar.close()
         control.worker_died(e)
-    control.close()
-    writer.close()
-    for e in [envs] if isinstance(envs, pointenv.LinearizedBatch) else envs:
-        e.close()
+    runs.close_all(control, writer, bar, envs)
     if args.capture_video:  # optional: the figure's 8 goals, each held for the whole episode
         gif = os.path.join(run_dir, "goals.gif")
         pointenv.record_video(args.env, lin_path, [lambda obs, g=g: g for g in figure_goals(args, dim)[1]], gif)
         print(f"wrote {gif}")
     print(f"{run_dir}: epoch {result['epoch']}  coverage {result['coverage']}/{result['cells']} "
           f"(random actions {result['coverage_random']}, ratio {result['coverage_ratio']:.2f}, "
-          f"{result['trajectories']} trajectories)  {time.time() - t0:.0f}s")
+          f"{result['trajectories']} trajectories)  {clock.elapsed():.0f}s (evaluation {clock.excluded:.1f}s)")
     return run_dir
 
 

@@ -16,7 +16,9 @@ It holds only what two or more scripts share; nothing here knows IBOL or an env.
 - --device and --bf16: `torch_device`, `autocast`;
 - stopping: `RunControl` (Ctrl-C and SIGTERM stop at an epoch boundary with a checkpoint, a non-finite
   loss or weight stops the run, a dead env worker ends it with the resume line);
-- progress: `progress`, tqdm's bar on a terminal, else a `LogProgress` line a minute.
+- progress: `progress`, tqdm's bar on a terminal, else a `LogProgress` line a minute;
+- what a run keeps between epochs: `ReplayBuffer` (the SAC scripts' transitions, saved in the checkpoint);
+- the end of a run: `close_all`, the same teardown in every script.
 """
 
 from __future__ import annotations
@@ -322,6 +324,54 @@ class RunControl:
         for s, h in self._previous.items():
             signal.signal(s, h)
         self._previous = {}
+
+
+class ReplayBuffer:
+    """A ring buffer of transitions, one CPU tensor (size, dim) per field (`dims`: {field: dim}), for the
+    SAC scripts (linearizer_sac.py, diayn.py, dads.py). Its state travels in the checkpoint, so --resume
+    samples the same minibatches as the uninterrupted run."""
+
+    def __init__(self, size: int, dims: dict):
+        import torch
+
+        self.size, self.n, self.i = size, 0, 0  # capacity, filled, next write
+        self.data = {k: torch.zeros(size, d) for k, d in dims.items()}
+
+    def add(self, rows: dict):
+        """rows: {field: (m, dim)}; past `size`, the oldest are overwritten."""
+        import torch
+
+        m = len(next(iter(rows.values())))
+        idx = (torch.arange(m) + self.i) % self.size
+        for k, v in rows.items():
+            self.data[k][idx] = v.cpu()
+        self.i, self.n = (self.i + m) % self.size, min(self.n + m, self.size)
+
+    def sample(self, batch_size: int, device=None) -> dict:
+        """A minibatch drawn uniformly, with replacement, from what is filled (torch's global generator)."""
+        import torch
+
+        return self.take(torch.randint(0, self.n, (batch_size,)), device)
+
+    def take(self, rows, device=None) -> dict:
+        """The transitions at `rows` (an index tensor), moved to `device`."""
+        return {k: v[rows].to(device) if device is not None else v[rows] for k, v in self.data.items()}
+
+    def state(self) -> dict:
+        return {"buffer": {k: v[:self.n].clone() for k, v in self.data.items()}, "buffer_n": self.n, "buffer_i": self.i}
+
+    def load(self, state: dict):
+        self.n, self.i = state["buffer_n"], state["buffer_i"]
+        for k, v in self.data.items():
+            v[:self.n] = state["buffer"][k]
+
+
+def close_all(*things):
+    """The end of every training script, in one order: its RunControl (the signals given back), its
+    SummaryWriter, its progress bar, then its envs (a list of them, or a batch env's worker processes)."""
+    for thing in things:
+        for t in thing if isinstance(thing, (list, tuple)) else [thing]:
+            t.close()
 
 
 class LogProgress:

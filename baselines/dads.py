@@ -368,14 +368,71 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 
 
 # ----------------------------------------------------------------------------------------------------
+def minibatch(args: Args, env, norm: ObsNormalizer, buffer, rows, device) -> dict:
+    """The buffer's raw transitions at `rows`, with what each network sees of them under the normalization in
+    use now: pi_obs, pi_next (the policy and Q), dyn_obs and dyn_ds (the skill dynamics: ds of the normalized
+    states, which its BatchNorm rescales)."""
+    b = buffer.take(rows, device)
+    b["done"] = b["done"].squeeze(-1)
+    b["pi_obs"], b["dyn_obs"] = views(args, env, norm, b["obs"])
+    b["pi_next"], dyn_next = views(args, env, norm, b["next"])
+    b["dyn_ds"] = dyn_next - b["dyn_obs"]
+    return b
+
+
+def sac_update(args: Args, b: dict, reward: torch.Tensor, nets: dict, optimizers: dict, log_alpha,
+               target_entropy: float, control, epoch: int) -> dict:
+    """One SAC step on a minibatch with its DADS rewards: the Q functions, the policy and (with --autotune)
+    alpha, each loss checked finite before its backward pass; the target networks follow."""
+    pi, q1, q2, q1_t, q2_t = (nets[k] for k in ("pi", "q1", "q2", "q1_t", "q2_t"))
+    device = log_alpha.device
+
+    def step(name, loss, key):
+        control.check(epoch, {key: loss.item()})
+        optimizers[name].zero_grad()
+        loss.backward()
+        optimizers[name].step()
+
+    alpha = log_alpha.exp().detach()
+    with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
+        q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
+    step("q", q_loss, "losses/q")
+    with runs.autocast(device, args.bf16):
+        pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
+    step("pi", pi_loss, "losses/policy")
+    if args.autotune:  # appendix I.4: automatic entropy, target -dim(A)/2
+        step("alpha", -(log_alpha * (logp + target_entropy)).mean(), "losses/alpha_loss")
+    soft_update(args.tau, (q1, q1_t), (q2, q2_t))
+    return {"losses/q": q_loss.item(), "losses/policy": pi_loss.item(), "losses/log_pi": logp.mean().item(),
+            "charts/reward": reward.mean().item()}
+
+
+def restore(ckpt: dict, path: str, nets: dict, optimizers: dict, log_alpha, buffer, env, device) -> int:
+    """Everything the next epoch reads: the networks, alpha, the optimizers, the buffer, the random streams ->
+    the epoch; a checkpoint that does not fit is one line and exit 2."""
+    try:
+        for k, m in nets.items():
+            m.load_state_dict(ckpt["model"][k])
+        for k, o in optimizers.items():
+            o.load_state_dict(ckpt["optimizer"][k])
+        with torch.no_grad():
+            log_alpha.copy_(ckpt["model"]["log_alpha"])
+        buffer.load(ckpt)
+        runs.set_rng_state(ckpt["rng"], env.np_random, device)
+        return int(ckpt["epoch"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        fail(runs.misfit(path, e))
+
+
 def main(args: Args):
     ckpt, ckpt_in = None, args.resume
-    export_only = args.export_skills
-    if export_only and not args.resume:
+    if args.export_skills and not args.resume:
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
+            export_only = args.export_skills
             ckpt, args = runs.resume_args(Args, ckpt_in, "dads", args.epochs, device=args.device)
+            args.export_skills = export_only
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -383,14 +440,12 @@ def main(args: Args):
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
     except ValueError as e:
         fail(str(e))
-    if ckpt is not None:
-        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
-    else:
-        try:  # never an existing directory
-            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
-        except ValueError as e:
-            env.close()
-            fail(str(e))
+    try:  # a fresh run never takes an existing directory
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in)) if ckpt else runs.new_run_dir(args, args.env, args.exp_name,
+                                                                                           args.seed)
+    except ValueError as e:
+        env.close()
+        fail(str(e))
     runs.seed_everything(args.seed, args.threads)
     env.action_space.seed(args.seed)
     device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
@@ -408,161 +463,113 @@ def main(args: Args):
     q1_t.load_state_dict(q1.state_dict())
     q2_t.load_state_dict(q2.state_dict())
     dyn = SkillDynamics(dyn_dim, args.dim_z, args.hidden, args.components)
+    nets = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "dynamics": dyn, "obs_norm": norm}
     for m in (norm, pi, q1, q2, q1_t, q2_t, dyn):
         m.to(device)
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim
-    q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr)
-    pi_opt = torch.optim.Adam(pi.parameters(), lr=args.lr)
-    d_opt = torch.optim.Adam(dyn.parameters(), lr=args.lr)
-    a_opt = torch.optim.Adam([log_alpha], lr=args.lr)
-
-    # the buffer keeps raw states, so the (EMA) normalization in use applies at every update; it stays on
-    # the CPU (--device: each minibatch moves)
-    buffer = {k: torch.zeros(args.buffer_size, d) for k, d in
-              (("obs", obs_dim), ("z", args.dim_z), ("x", act_dim), ("next", obs_dim), ("done", 1))}
-    buf_n = buf_i = 0
-    models = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "dynamics": dyn, "obs_norm": norm}
-    optimizers = {"q": q_opt, "pi": pi_opt, "dynamics": d_opt, "alpha": a_opt}
-    control = runs.RunControl("dads.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
-    ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
-    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, buffer, random streams
-        try:
-            for k, m in models.items():
-                m.load_state_dict(ckpt["model"][k])
-            for k, o in optimizers.items():
-                o.load_state_dict(ckpt["optimizer"][k])
-            with torch.no_grad():
-                log_alpha.copy_(ckpt["model"]["log_alpha"])
-            buf_n, buf_i = ckpt["buffer_n"], ckpt["buffer_i"]
-            for k, v in buffer.items():
-                v[:buf_n] = ckpt["buffer"][k]
-            runs.set_rng_state(ckpt["rng"], env.np_random, device)
-            start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
-        except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(runs.misfit(ckpt_in, e))
-        if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
-            env.close()
-            if not args.linearizer:
-                fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
-            print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, start, run_dir)}")
-            return run_dir
-        if start >= args.epochs:
-            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
-        control.saved(ckpt_in, start)
-
-    def checkpoint(epoch):  # never with non-finite weights
-        control.save(ckpt_path, epoch, models, {
-            "algo": "dads", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
-            "model": {**{k: m.state_dict() for k, m in models.items()}, "log_alpha": log_alpha.detach()},
-            "optimizer": {k: o.state_dict() for k, o in optimizers.items()},
-            "buffer": {k: v[:buf_n].clone() for k, v in buffer.items()}, "buffer_n": buf_n, "buffer_i": buf_i,
-            "rng": runs.rng_state(env.np_random, device)})
+    optimizers = {"q": torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr),
+                  "pi": torch.optim.Adam(pi.parameters(), lr=args.lr),
+                  "dynamics": torch.optim.Adam(dyn.parameters(), lr=args.lr),
+                  "alpha": torch.optim.Adam([log_alpha], lr=args.lr)}
+    # raw states, so the (EMA) normalization in use applies at every update; on the CPU (each minibatch moves)
+    buffer = runs.ReplayBuffer(args.buffer_size, {"obs": obs_dim, "z": args.dim_z, "x": act_dim, "next": obs_dim,
+                                                  "done": 1})
+    start = 0 if ckpt is None else restore(ckpt, ckpt_in, nets, optimizers, log_alpha, buffer, env, device)
+    if ckpt is not None and args.export_skills:  # the skill policy of this checkpoint, nothing trained
+        env.close()
+        if not args.linearizer:
+            fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
+        print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, start, run_dir)}")
+        return run_dir
+    if ckpt is not None and start >= args.epochs:
+        fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = runs.summary_writer(run_dir, args, start)
+    control = runs.RunControl("dads.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    if ckpt is not None:
+        control.saved(ckpt_in, start)
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = runs.progress("dads.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    clock, result, info = runs.Clock(seconds_before), None, {}  # training seconds, evaluations excluded
+
+    def checkpoint(epoch):  # atomic, and never with non-finite weights
+        control.save(os.path.join(run_dir, "checkpoint.pt"), epoch, nets, {
+            "algo": "dads", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
+            "model": {**{k: m.state_dict() for k, m in nets.items()}, "log_alpha": log_alpha.detach()},
+            "optimizer": {k: o.state_dict() for k, o in optimizers.items()}, **buffer.state(),
+            "rng": runs.rng_state(env.np_random, device)})
+
+    def run_evaluation(done):
+        with clock.excluding():
+            result = evaluate(args, env, pi, norm, low, high, run_dir, done, env_steps=done * steps_per_epoch,
+                              train_seconds=round(clock.train_seconds(), 2))
+        metrics.log_result(writer, result, done)
+        return result
+
+    bar, result = runs.progress("dads.py", start, args.epochs), None  # tqdm on a terminal, else a line a minute
     try:
         for epoch in bar:
-            states, z, xs, alive, done = collect(args, env, pi, norm, low, high)
+            done = epoch + 1
+            # collect, then keep the live transitions (raw states) in the buffer
+            states, z, xs, alive, fell = collect(args, env, pi, norm, low, high)
             if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
                 ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
                 norm.update(states[torch.cat([torch.ones_like(alive[:, :1]), alive], 1) > 0] if ended else states,
                             args.ema_rate)
-            horizon = xs.shape[1]
-            keep = alive.reshape(-1) > 0
-            new = {"obs": states[:, :-1].reshape(-1, obs_dim), "x": xs.reshape(-1, act_dim),
-                   "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z),
-                   "next": states[:, 1:].reshape(-1, obs_dim), "done": done.reshape(-1, 1)}
-            m = int(keep.sum())
-            idx = (torch.arange(m) + buf_i) % args.buffer_size
-            for k, v in new.items():
-                buffer[k][idx] = v[keep].cpu()
-            buf_i, buf_n = (buf_i + m) % args.buffer_size, min(buf_n + m, args.buffer_size)
-
-            def minibatch(j):
-                b = {k: v[j].to(device) for k, v in buffer.items()}
-                b["done"] = b["done"].squeeze(-1)
-                b["pi_obs"], b["dyn_obs"] = views(args, env, norm, b["obs"])
-                b["pi_next"], dyn_next = views(args, env, norm, b["next"])
-                b["dyn_ds"] = dyn_next - b["dyn_obs"]  # ds of the normalized states (its BatchNorm rescales it)
-                return b
-
-            done_epochs = epoch + 1
-            for _ in range(args.dynamics_steps):  # skill dynamics: maximize log q(ds | s, z), BatchNorm in train mode
-                b = minibatch(torch.randint(0, buf_n, (args.batch_size,)))
+            horizon, keep = xs.shape[1], alive.reshape(-1) > 0
+            buffer.add({"obs": states[:, :-1].reshape(-1, obs_dim)[keep],
+                        "z": z[:, None].expand(-1, horizon, -1).reshape(-1, args.dim_z)[keep],
+                        "x": xs.reshape(-1, act_dim)[keep], "next": states[:, 1:].reshape(-1, obs_dim)[keep],
+                        "done": fell.reshape(-1, 1)[keep]})
+            # update 1: the skill dynamics, maximize log q(ds | s, z), its BatchNorm in train mode
+            for _ in range(args.dynamics_steps):
+                b = minibatch(args, env, norm, buffer, torch.randint(0, buffer.n, (args.batch_size,)), device)
                 with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
                     d_loss = -dyn.log_prob(b["dyn_obs"], b["z"], b["dyn_ds"]).mean()
-                control.check(done_epochs, {"losses/dynamics": d_loss.item()})  # before any backward pass
-                d_opt.zero_grad()
+                control.check(done, {"losses/dynamics": d_loss.item()})  # before any backward pass
+                optimizers["dynamics"].zero_grad()
                 d_loss.backward()
-                d_opt.step()
-            # Rewards under the updated dynamics, which stays fixed during the SAC steps: each transition the
-            # epoch's minibatches draw is relabelled once (the same rewards as relabelling every minibatch,
-            # up to the draw of the z_l), in chunks of one minibatch.
-            idx = torch.randint(0, buf_n, (args.grad_steps, args.batch_size))
+                optimizers["dynamics"].step()
+            # update 2: rewards under the updated dynamics, which stays fixed during the SAC steps. Each transition
+            # the epoch's minibatches draw is relabelled once (the same rewards as relabelling every minibatch, up
+            # to the draw of the z_l), in chunks of one minibatch.
+            idx = torch.randint(0, buffer.n, (args.grad_steps, args.batch_size))
             rows, where = torch.unique(idx, return_inverse=True)
             with runs.autocast(device, args.bf16):
                 rewards = torch.cat([dads_reward(dyn, b["dyn_obs"], b["z"], b["dyn_ds"], args.num_prior_samples)
-                                     for b in map(minibatch, rows.split(args.batch_size))])
+                                     for b in (minibatch(args, env, norm, buffer, r, device)
+                                               for r in rows.split(args.batch_size))])
+            # update 3: SAC on those rewards
             for step in range(args.grad_steps):
-                b = minibatch(idx[step])
-                reward = rewards[where[step]]
-                alpha = log_alpha.exp().detach()
-                with runs.autocast(device, args.bf16):
-                    q_loss = critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward)
-                control.check(done_epochs, {"losses/q": q_loss.item()})
-                q_opt.zero_grad()
-                q_loss.backward()
-                q_opt.step()
-                with runs.autocast(device, args.bf16):
-                    pi_loss, logp = actor_loss(b, pi, q1, q2, alpha)
-                control.check(done_epochs, {"losses/policy": pi_loss.item()})
-                pi_opt.zero_grad()
-                pi_loss.backward()
-                pi_opt.step()
-                if args.autotune:
-                    a_loss = -(log_alpha * (logp + target_entropy)).mean()
-                    control.check(done_epochs, {"losses/alpha_loss": a_loss.item()})
-                    a_opt.zero_grad()
-                    a_loss.backward()
-                    a_opt.step()
-                soft_update(args.tau, (q1, q1_t), (q2, q2_t))
-            if done_epochs % 10 == 0 or done_epochs == args.epochs:
-                sps = (done_epochs - start) * steps_per_epoch / clock.elapsed()
-                info = {"losses/dynamics": d_loss.item(), "losses/q": q_loss.item(), "losses/policy": pi_loss.item(),
-                        "losses/alpha": log_alpha.exp().item(), "losses/log_pi": logp.mean().item(),
-                        "charts/reward": reward.mean().item(), "charts/SPS": sps}
+                info = sac_update(args, minibatch(args, env, norm, buffer, idx[step], device), rewards[where[step]],
+                                  nets, optimizers, log_alpha, target_entropy, control, done)
+            # log
+            if done % 10 == 0 or done == args.epochs:
+                info.update({"losses/dynamics": d_loss.item(), "losses/alpha": log_alpha.exp().item(),
+                             "charts/SPS": (done - start) * steps_per_epoch / clock.elapsed()})
                 for k, v in info.items():
-                    writer.add_scalar(k, v, done_epochs)
+                    writer.add_scalar(k, v, done)
                 bar.set_postfix(reward=f"{info['charts/reward']:.2f}", dyn=f"{info['losses/dynamics']:.2f}",
                                 q=f"{info['losses/q']:.3g}", alpha=f"{info['losses/alpha']:.3g}",
-                                sps=f"{sps:.0f}", refresh=False)
-            saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
+                                sps=f"{info['charts/SPS']:.0f}", refresh=False)
+            # checkpoint and evaluate
+            saved = done % args.checkpoint_every == 0 or done == args.epochs
             if saved:
-                checkpoint(done_epochs)
-            if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-                with clock.excluding():
-                    result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                                      env_steps=done_epochs * steps_per_epoch,
-                                      train_seconds=round(clock.train_seconds(), 2))
-                metrics.log_result(writer, result, done_epochs)
-            if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
+                checkpoint(done)
+            if done % args.eval_every == 0 or done == args.epochs:
+                result = run_evaluation(done)
+            if control.stop and done < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
                 if not saved:
-                    checkpoint(done_epochs)
+                    checkpoint(done)
                 bar.close()
-                control.stopped(done_epochs)
+                control.stopped(done)
     except pointenv.WorkerDied as e:
         bar.close()
         control.worker_died(e)
-    control.close()
-    writer.close()
-    bar.close()
-    env.close()
+    runs.close_all(control, writer, bar, env)
     if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
         print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, result['epoch'], run_dir)}")
-    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s")
+    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s (evaluation {clock.excluded:.1f}s)")
     return run_dir
 
 

@@ -332,14 +332,41 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 
 
 # ----------------------------------------------------------------------------------------------------
+def update(args: Args, pi, decoder, optimizer, batch: dict, control, epoch: int) -> dict:
+    """Appendix I.4: args.grad_steps steps of VPG (the policy) and maximum likelihood (the decoder) on the
+    whole batch, the losses recomputed at each; a non-finite term stops the run before its backward pass."""
+    for _ in range(args.grad_steps):
+        with runs.autocast(batch["obs"].device, args.bf16):  # --bf16: the forward passes in bfloat16
+            loss, info = valor_losses(args, pi, decoder, batch)
+        control.check(epoch, info)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return info
+
+
+def restore(ckpt: dict, path: str, nets: dict, optimizer, env, device) -> int:
+    """The networks, the optimizer and the random streams of a checkpoint -> its epoch; a checkpoint that does
+    not fit is one line and exit 2."""
+    try:
+        for k, m in nets.items():
+            m.load_state_dict(ckpt["model"][k])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        runs.set_rng_state(ckpt["rng"], env.np_random, device)
+        return int(ckpt["epoch"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as e:
+        fail(runs.misfit(path, e))
+
+
 def main(args: Args):
     ckpt, ckpt_in = None, args.resume
-    export_only = args.export_skills
-    if export_only and not args.resume:
+    if args.export_skills and not args.resume:
         fail("--export-skills needs --resume RUN/checkpoint.pt of a run on a linearizer")
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
+            export_only = args.export_skills
             ckpt, args = runs.resume_args(Args, ckpt_in, "valor", args.epochs, device=args.device)
+            args.export_skills = export_only
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)
@@ -347,22 +374,20 @@ def main(args: Args):
         env = pointenv.make_batch_env(args.env, args.seed, args.linearizer, args.workers)
     except ValueError as e:
         fail(str(e))
-    if ckpt is not None:
-        run_dir = os.path.dirname(os.path.abspath(ckpt_in))
-    else:
-        try:  # never an existing directory
-            run_dir = runs.new_run_dir(args, args.env, args.exp_name, args.seed)
-        except ValueError as e:
-            env.close()
-            fail(str(e))
+    if env.horizon % args.decoder_stride:
+        env.close()
+        fail(f"--decoder-stride {args.decoder_stride} must divide the horizon of {env.horizon} (macro) steps")
+    try:  # a fresh run never takes an existing directory
+        run_dir = os.path.dirname(os.path.abspath(ckpt_in)) if ckpt else runs.new_run_dir(args, args.env, args.exp_name,
+                                                                                           args.seed)
+    except ValueError as e:
+        env.close()
+        fail(str(e))
     runs.seed_everything(args.seed, args.threads)
     env.action_space.seed(args.seed)
     device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
-    if env.horizon % args.decoder_stride:
-        env.close()
-        fail(f"--decoder-stride {args.decoder_stride} must divide the horizon of {env.horizon} (macro) steps")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
              else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
@@ -371,44 +396,45 @@ def main(args: Args):
     pi_dim, dec_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
     pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
     decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
+    nets = {"pi": pi, "decoder": decoder, "obs_norm": norm}
     for m in (norm, pi, decoder):
         m.to(device)
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
-
-    models = {"pi": pi, "decoder": decoder, "obs_norm": norm}
-    control = runs.RunControl("valor.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
-    ckpt_path, start, seconds_before = os.path.join(run_dir, "checkpoint.pt"), 0, 0.0
-    if ckpt is not None:  # everything the next epoch reads: networks, optimizers, random streams
-        try:
-            for k, m in models.items():
-                m.load_state_dict(ckpt["model"][k])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            runs.set_rng_state(ckpt["rng"], env.np_random, device)
-            start, seconds_before = int(ckpt["epoch"]), float(ckpt.get("train_seconds", 0.0))
-        except (KeyError, RuntimeError, ValueError, TypeError) as e:
-            fail(runs.misfit(ckpt_in, e))
-        if export_only:  # --export-skills: the skill policy of this checkpoint, nothing trained
-            env.close()
-            if not args.linearizer:
-                fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
-            print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, start, run_dir)}")
-            return run_dir
-        if start >= args.epochs:
-            fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
-        control.saved(ckpt_in, start)
-
-    def checkpoint(epoch):  # never with non-finite weights
-        control.save(ckpt_path, epoch, models, {
-            "algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
-            "model": {k: m.state_dict() for k, m in models.items()}, "optimizer": optimizer.state_dict(),
-            "rng": runs.rng_state(env.np_random, device)})
+    start = 0 if ckpt is None else restore(ckpt, ckpt_in, nets, optimizer, env, device)
+    if ckpt is not None and args.export_skills:  # the skill policy of this checkpoint, nothing trained
+        env.close()
+        if not args.linearizer:
+            fail("--export-skills: this run is on PointEnv; skill policies are for the linearized envs")
+        print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, start, run_dir)}")
+        return run_dir
+    if ckpt is not None and start >= args.epochs:
+        fail(f"{ckpt_in} is already at epoch {start}; pass --epochs N with N > {start} to continue")
 
     writer = runs.summary_writer(run_dir, args, start)
+    control = runs.RunControl("valor.py")  # Ctrl-C / SIGTERM, non-finite losses, dead workers
+    if ckpt is not None:
+        control.saved(ckpt_in, start)
+    clock = runs.Clock(float(ckpt.get("train_seconds", 0.0)) if ckpt else 0.0)  # evaluations excluded
     steps_per_epoch = args.num_trajectories * env.horizon * env.macro_step
-    bar = runs.progress("valor.py", start, args.epochs)  # tqdm on a terminal, else a line a minute
-    clock, result, info = runs.Clock(seconds_before), None, {}  # training seconds, evaluations excluded
+
+    def checkpoint(epoch):  # atomic, and never with non-finite weights
+        control.save(os.path.join(run_dir, "checkpoint.pt"), epoch, nets, {
+            "algo": "valor", "args": vars(args), "epoch": epoch, "train_seconds": clock.train_seconds(),
+            "model": {k: m.state_dict() for k, m in nets.items()}, "optimizer": optimizer.state_dict(),
+            "rng": runs.rng_state(env.np_random, device)})
+
+    def run_evaluation(done):
+        with clock.excluding():
+            result = evaluate(args, env, pi, norm, low, high, run_dir, done, env_steps=done * steps_per_epoch,
+                              train_seconds=round(clock.train_seconds(), 2))
+        metrics.log_result(writer, result, done)
+        return result
+
+    bar, result = runs.progress("valor.py", start, args.epochs), None  # tqdm on a terminal, else a line a minute
     try:
         for epoch in bar:
+            done = epoch + 1
+            # collect: the whole batch is the epoch's data (on-policy)
             states, z, xs, alive = collect(args, env, pi, norm, low, high)
             ended = bool((alive == 0).any())  # an episode ended early (Humanoid's fall)
             if args.obs_norm == "ema":  # the live states only: s_0 and the state after each live action
@@ -418,45 +444,33 @@ def main(args: Args):
             batch = {"obs": pi_obs[:, :-1], "x": xs, "z": z, "alive": alive, "dec_in": dec_obs[:, ::args.decoder_stride]}
             if ended:  # the decoder reads every stride-th state up to the state the episode ended in
                 batch["dec_len"] = alive.sum(1).long() // args.decoder_stride + 1
-            done_epochs = epoch + 1
-            for _ in range(args.grad_steps):  # appendix I.4: 4 VPG steps on the whole batch
-                with runs.autocast(device, args.bf16):  # --bf16: the forward passes in bfloat16
-                    loss, info = valor_losses(args, pi, decoder, batch)
-                control.check(done_epochs, info)  # a non-finite term stops the run before its backward pass
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-            if done_epochs % 10 == 0 or done_epochs == args.epochs:
-                sps = (done_epochs - start) * steps_per_epoch / clock.elapsed()
-                info["charts/SPS"] = sps
+            # update
+            info = update(args, pi, decoder, optimizer, batch, control, done)
+            # log
+            if done % 10 == 0 or done == args.epochs:
+                info["charts/SPS"] = (done - start) * steps_per_epoch / clock.elapsed()
                 for k, v in info.items():
-                    writer.add_scalar(k, v, done_epochs)
+                    writer.add_scalar(k, v, done)
                 bar.set_postfix(reward=f"{info['charts/reward']:.2f}", decoder=f"{info['losses/decoder']:.2f}",
-                                sps=f"{sps:.0f}", refresh=False)
-            saved = done_epochs % args.checkpoint_every == 0 or done_epochs == args.epochs
+                                sps=f"{info['charts/SPS']:.0f}", refresh=False)
+            # checkpoint and evaluate
+            saved = done % args.checkpoint_every == 0 or done == args.epochs
             if saved:
-                checkpoint(done_epochs)
-            if done_epochs % args.eval_every == 0 or done_epochs == args.epochs:
-                with clock.excluding():
-                    result = evaluate(args, env, pi, norm, low, high, run_dir, done_epochs,
-                                      env_steps=done_epochs * steps_per_epoch,
-                                      train_seconds=round(clock.train_seconds(), 2))
-                metrics.log_result(writer, result, done_epochs)
-            if control.stop and done_epochs < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
+                checkpoint(done)
+            if done % args.eval_every == 0 or done == args.epochs:
+                result = run_evaluation(done)
+            if control.stop and done < args.epochs:  # Ctrl-C or SIGTERM: stop at this epoch boundary
                 if not saved:
-                    checkpoint(done_epochs)
+                    checkpoint(done)
                 bar.close()
-                control.stopped(done_epochs)
+                control.stopped(done)
     except pointenv.WorkerDied as e:
         bar.close()
         control.worker_died(e)
-    control.close()
-    writer.close()
-    bar.close()
-    env.close()
+    runs.close_all(control, writer, bar, env)
     if args.linearizer:  # appendix I.5: the frozen skill policy downstream.py loads (pointenv.load_skill_policy)
         print(f"wrote {export_skill_policy(args, env, pi, norm, low, high, result['epoch'], run_dir)}")
-    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s")
+    print(f"{run_dir}: {metrics.summary(result)}  {clock.elapsed():.0f}s (evaluation {clock.excluded:.1f}s)")
     return run_dir
 
 

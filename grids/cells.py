@@ -9,7 +9,7 @@ that a finished run can be recognized by its metrics.json.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -124,14 +124,18 @@ def xyo_grid(seeds, epochs=None, env="Ant", methods=None):
     return cells
 
 
-INIT_VARIANTS = {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],
-                 "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
-                 "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}  # the code's
+# the variants of the init grid: {label: (the cell names' tag, ibol.py's flags)}; PyTorch's init puts the x10
+# on the encoder's output Linear, as the small MuJoCo preset does
+INIT_VARIANTS = {"torch init, shared u": ("torch_shared", ["--init", "torch", "--marginal-u", "shared",
+                                                            "--encoder-scale-layer", "output"]),
+                 "authors' init, shared u": ("authors_shared", ["--init", "authors", "--marginal-u", "shared"]),
+                 "authors' init, u per pair": ("authors_pair", ["--init", "authors", "--marginal-u", "pair"])}  # the code's
 
 # on the shipped linearizer, at the small MuJoCo preset: where the x10 goes, and the authors' normalizer
-MUJOCO_INIT_VARIANTS = {"x10 on the output Linear, batch EMA": ["--encoder-scale-layer", "output"],
-                        "x10 on the last hidden Linear": ["--encoder-scale-layer", "hidden"],
-                        "x10 hidden, per-worker EMA": ["--encoder-scale-layer", "hidden", "--obs-norm", "ema-step"]}
+MUJOCO_INIT_VARIANTS = {"x10 on the output Linear, batch EMA": ("output", ["--encoder-scale-layer", "output"]),
+                        "x10 on the last hidden Linear": ("hidden", ["--encoder-scale-layer", "hidden"]),
+                        "x10 hidden, per-worker EMA": ("hidden_ema-step", ["--encoder-scale-layer", "hidden",
+                                                                           "--obs-norm", "ema-step"])}
 
 
 def init_grid(seeds, epochs=None, env="PointEnv", methods=None):
@@ -143,9 +147,9 @@ def init_grid(seeds, epochs=None, env="PointEnv", methods=None):
     epochs = epochs or (1000 if mujoco else 600)
     every = str(max(epochs // (4 if mujoco else 6), 1))
     extra = ["--linearizer", SHIPPED_LINEARIZERS[env], "--workers", "1", "--marginal-u", "pair"] if mujoco else []
-    return [Cell(f"{env.lower() + '_' if mujoco else ''}ibol_{'_'.join(flags[1::2])}_s{seed}", "ibol.py",
+    return [Cell(f"{env.lower() + '_' if mujoco else ''}ibol_{tag}_s{seed}", "ibol.py",
                  ["--env", env, *extra, "--seed", str(seed), "--eval-every", every, *flags], epochs, group=name)
-            for seed in seeds for name, flags in (MUJOCO_INIT_VARIANTS if mujoco else INIT_VARIANTS).items()]
+            for seed in seeds for name, (tag, flags) in (MUJOCO_INIT_VARIANTS if mujoco else INIT_VARIANTS).items()]
 
 
 # the marginal's u drawn per (s, g) pair (the authors' code) or shared by the batch (the small MuJoCo preset's

@@ -52,13 +52,19 @@ def test_reward_normalization_keeps_the_alive_bonus_where_episodes_end():
     import linearizer_sac as L
     r = torch.tensor([0.03, 0.53, -0.47])  # alive bonus 0.03 plus the inner-product rewards 0, 0.5, -0.5
     mean, var = r.mean().item(), r.var().item()
-    centred = L.normalize_reward(r, mean, var, "Ant")
+    ant, humanoid = L.RewardNormalizer(0.99, "Ant"), L.RewardNormalizer(0.99, "Humanoid")
+    for norm in (ant, humanoid):
+        norm.update(r)  # the first batch sets the statistics
+        assert (norm.mean, norm.var) == (mean, var)
+    centred = ant(r)
     assert centred.mean().item() == pytest.approx(0.0, abs=1e-6)
     assert centred.std().item() == pytest.approx(1.0, abs=1e-3)
-    scaled = L.normalize_reward(r, mean, var, "Humanoid")
+    scaled = humanoid(r)
     assert scaled.tolist() == pytest.approx((r / math.sqrt(var + 1e-8)).tolist())
     assert scaled.sum().item() > 0  # staying up still pays
     assert L.TERMINATES == {"Humanoid"} and "terminate_when_unhealthy" not in pointenv.MUJOCO["Humanoid"]["kwargs"]
+    ant.update(torch.tensor([1.0, 3.0]))  # then an EMA: 0.99 old + 0.01 new, of the mean and of the variance
+    assert (ant.mean, ant.var) == pytest.approx((0.99 * mean + 0.01 * 2.0, 0.99 * var + 0.01 * 2.0))
 
 
 def test_cli_end_to_end_without_buffer(tiny_linearizer):

@@ -294,3 +294,21 @@ def test_atomic_save_leaves_only_the_finished_file(tmp_path):
     runs.atomic_save({"epoch": 3}, str(path))
     runs.atomic_save({"epoch": 4}, str(path))
     assert os.listdir(tmp_path) == ["checkpoint.pt"] and torch.load(path, weights_only=True) == {"epoch": 4}
+
+
+def test_replay_buffer_wraps_around_samples_what_is_filled_and_restores():
+    buf = runs.ReplayBuffer(4, {"obs": 1, "r": 1})
+    buf.add({"obs": torch.tensor([[1.0], [2.0], [3.0]]), "r": torch.tensor([[10.0], [20.0], [30.0]])})
+    buf.add({"obs": torch.tensor([[4.0], [5.0]]), "r": torch.tensor([[40.0], [50.0]])})  # 5 overwrites 1
+    assert (buf.n, buf.i) == (4, 1) and buf.data["obs"].view(-1).tolist() == [5, 2, 3, 4]
+    again = runs.ReplayBuffer(4, {"obs": 1, "r": 1})
+    again.load(buf.state())
+    assert (again.n, again.i) == (4, 1) and torch.equal(again.data["r"], buf.data["r"])
+    torch.manual_seed(0)
+    b = buf.sample(64)
+    assert set(b["obs"].view(-1).tolist()) == {2.0, 3.0, 4.0, 5.0}  # uniform over what is filled; 1 is gone
+    assert torch.equal(b["r"], b["obs"] * 10)  # the fields of one transition stay together
+    half = runs.ReplayBuffer(4, {"obs": 1})
+    half.add({"obs": torch.tensor([[7.0], [8.0]])})
+    torch.manual_seed(0)
+    assert set(half.sample(32)["obs"].view(-1).tolist()) == {7.0, 8.0}  # never the empty rows
