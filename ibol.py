@@ -611,7 +611,7 @@ def capture_video(args: Args, nets: dict, low, high, run_dir: str) -> str:
 
 # ----------------------------------------------------------------------------------------------------
 # the loop (appendix I.4): collect, 4 gradient steps, log, evaluate, checkpoint
-def update(args: Args, nets: dict, optimizer, batch: dict, log_scale: float, control, epoch: int) -> dict:
+def gradient_steps(args: Args, nets: dict, optimizer, batch: dict, log_scale: float, control, epoch: int) -> dict:
     """Appendix I.4: args.grad_steps Adam steps on the whole batch, the losses recomputed at each. One Adam over
     the three networks equals the authors' three (its state is per parameter), and one backward of
     loss_ez + loss_s gives each network only its own gradient (pi_s's return is detached)."""
@@ -703,7 +703,7 @@ def main(args: Args):
         for epoch in bar:
             done = epoch + 1
             batch = collect(args, env, nets, low, high)
-            info = update(args, nets, optimizer, batch, log_scale, control, done)
+            info = gradient_steps(args, nets, optimizer, batch, log_scale, control, done)
             if done % 10 == 0 or done == args.epochs:
                 info["charts/SPS"] = (done - start) * steps_per_epoch / clock.elapsed()
                 for k, v in info.items():

@@ -332,7 +332,7 @@ def evaluate(args, env, pi, norm, low, high, run_dir: str, epoch: int, **progres
 
 
 # ----------------------------------------------------------------------------------------------------
-def update(args: Args, pi, decoder, optimizer, batch: dict, control, epoch: int) -> dict:
+def gradient_steps(args: Args, pi, decoder, optimizer, batch: dict, control, epoch: int) -> dict:
     """Appendix I.4: args.grad_steps steps of VPG (the policy) and maximum likelihood (the decoder) on the
     whole batch, the losses recomputed at each; a non-finite term stops the run before its backward pass."""
     for _ in range(args.grad_steps):
@@ -445,7 +445,7 @@ def main(args: Args):
             if ended:  # the decoder reads every stride-th state up to the state the episode ended in
                 batch["dec_len"] = alive.sum(1).long() // args.decoder_stride + 1
             # update
-            info = update(args, pi, decoder, optimizer, batch, control, done)
+            info = gradient_steps(args, pi, decoder, optimizer, batch, control, done)
             # log
             if done % 10 == 0 or done == args.epochs:
                 info["charts/SPS"] = (done - start) * steps_per_epoch / clock.elapsed()

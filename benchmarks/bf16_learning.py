@@ -1,5 +1,5 @@
 """Does --bf16 change what the small linearizer learns? The first epochs with and without it, beside the
-seed-to-seed spread of float32 (issue 16's learning check).
+seed-to-seed spread of float32 (the learning check of --bf16).
 
     python benchmarks/bf16_learning.py [--env HalfCheetah] [--epochs 100] [--seeds 1 2] [--parallel 2]
 

@@ -54,7 +54,7 @@ class Case:
 
     def marginal(self, batch):
         a, ibol = self.args, self.ibol
-        actions = batch["suff_x"] if "suff_x" in batch else batch["log_x"]  # the key before its rename (issue 15)
+        actions = batch["suff_x"] if "suff_x" in batch else batch["log_x"]  # an older checkout's name for it
         if "marginal_u" in vars(a):
             return ibol.log_pi_s_marginal(self.nets["pi_s"], batch["obs"], actions, a.num_u_samples,
                                           a.marginal_u == "pair")

@@ -1,5 +1,5 @@
 """What every `--paper` command costs here: seconds per epoch from a short run, and the projected wall-clock
-of the paper's epoch count (issue 16).
+of the paper's epoch count.
 
     python benchmarks/paper_costs.py [--epochs 10] [--only ibol diayn] [--out runs/paper_costs]
 

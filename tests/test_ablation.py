@@ -49,10 +49,12 @@ def test_init_grid_and_the_compare_grid_evaluate_for_learning_curves():
     runs = G.init_grid((1, 2))
     assert len(runs) == 6 and {r.epochs for r in runs} == {600}
     flags = {r.group: r.args[r.args.index("--init"):] for r in runs if r.name.endswith("_s1")}
-    assert flags == {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared"],
+    assert flags == {"torch init, shared u": ["--init", "torch", "--marginal-u", "shared", "--encoder-scale-layer", "output"],
                      "authors' init, shared u": ["--init", "authors", "--marginal-u", "shared"],
                      "authors' init, u per pair": ["--init", "authors", "--marginal-u", "pair"]}
     assert all(r.args[r.args.index("--eval-every") + 1] == "100" for r in runs)
+    assert sorted(r.name for r in runs if r.name.endswith("_s1")) == ["ibol_authors_pair_s1", "ibol_authors_shared_s1",
+                                                                      "ibol_torch_shared_s1"]
     compare = G.compare_grid((1,), epochs=300)
     assert all(r.args[r.args.index("--eval-every") + 1] == "30" for r in compare)
 
@@ -400,7 +402,7 @@ def test_each_finished_run_leaves_its_record_before_the_next_run_starts(tmp_path
 
 
 def test_the_marginal_u_grid_pairs_the_compare_grids_ibol_runs_with_u_per_pair(tmp_path):
-    """Issue 33: IBOL alone on Ant, u shared (the small MuJoCo default: the compare grid's own IBOL runs, names
+    """IBOL alone on Ant, u shared (the small MuJoCo default: the compare grid's own IBOL runs, names
     and flags alike, so a compare grid at the same epochs takes them as finished) against u per pair; the
     curves carry the 1 m cells and the external return, each with its own table."""
     runs = G.marginal_u_grid((1, 2))

@@ -110,7 +110,7 @@ def test_valor_reward_is_the_decoder_log_likelihood_and_vpg_has_its_gradient():
 
 
 def test_valor_trajectory_that_ends_early_counts_only_its_live_steps():
-    """Issue 14: a trajectory ending at step 3 of 5 gives VALOR the losses of the 3-step trajectory alone; the
+    """A trajectory ending at step 3 of 5 gives VALOR the losses of the 3-step trajectory alone; the
     decoder reads its states up to the end (here every state: --decoder-stride 1)."""
     torch.manual_seed(0)
     pi = valor.BetaPolicy(2, 2, 2, 8)

@@ -1,4 +1,4 @@
-"""Issue 16: --device and --bf16 in every training script (CPU only here): the CPU run is the run without the
+"""--device and --bf16 in every training script (CPU only here): the CPU run is the run without the
 flag, bit for bit; a device this machine lacks is one line and exit 2 before any run directory exists; a
 --bf16 checkpoint loads and resumes; --resume --device moves a run; bf16 rounds only the matrix products."""
 

@@ -1,4 +1,4 @@
-"""Issue 15: the README and docs/ as a reader uses them. Every command in a fenced block of README.md and
+"""The README and docs/ as a reader uses them. Every command in a fenced block of README.md and
 docs/*.md runs on a tiny budget (flags appended, as a user would shorten it); every relative link and image
 resolves; every code link (`name` L12-34 -> file.py#L12-L34) points inside the function or class it names;
 the README's first screen holds the quick start, the picture and the file table."""

@@ -1,4 +1,4 @@
-"""Issue 14: Hopper (500-step episodes) and Humanoid (1000 steps, ends when the torso falls out of z in
+"""Hopper (500-step episodes) and Humanoid (1000 steps, ends when the torso falls out of z in
 [1, 2]) end to end on a tiny budget: the linearizer, then IBOL and the baselines on it."""
 
 import json

@@ -45,7 +45,7 @@ def policy_depending_on_u1(seed=0):
 
 def test_sample_beta_draws_the_numbers_of_torch_beta():
     """ibol.sample_beta (the rollout's draw, without distribution objects) gives torch.distributions.Beta's
-    samples bit for bit from the same generator state, so the runs are unchanged (issue 32)."""
+    samples bit for bit from the same generator state, so the runs are unchanged."""
     ab = torch.rand(64, 6, generator=torch.Generator().manual_seed(0)) * 5 + 1.05
     torch.manual_seed(7)
     expected = torch.distributions.Beta(*ibol.split_ab(ab), validate_args=False).sample()
@@ -189,7 +189,7 @@ def _losses(args, nets, batch, seed=1):
 
 
 def test_a_trajectory_that_ends_early_counts_only_its_live_steps():
-    """Issue 14: a trajectory ending at step 3 of 5 gives the losses of the 3-step trajectory alone, and
+    """A trajectory ending at step 3 of 5 gives the losses of the 3-step trajectory alone, and
     what lies past its end (states, actions, marginal) changes nothing."""
     args, nets, batch = _mask_case()
     short = {"obs": batch["obs"][1:, :3], "suff_x": batch["suff_x"][1:, :3], "enc_in": batch["enc_in"][1:, :4],
@@ -394,7 +394,7 @@ def test_learning_curve_has_one_line_per_evaluation(tmp_path):
     assert 0 < points[0]["train_seconds"] < points[1]["train_seconds"]
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert points[1]["low_bias_mi"] == m["low_bias"]["mi"] and points[1]["chance"] == m["paper"]["chance"]["mi"]
-    assert points[1]["visited_cells_1m"] == m["visited_cells_1m"] > 0  # the curves of issue 33: 1 m cells
+    assert points[1]["visited_cells_1m"] == m["visited_cells_1m"] > 0  # the curves' 1 m cells
     assert points[1]["external_return"] == m["external_return"]["mean"]  # and the external return
 
 
@@ -446,13 +446,16 @@ def test_presets_small_and_paper():
     small = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2"))
     assert (small.epochs, small.num_trajectories, small.hidden, small.lr) == (1000, 16, 64, 1e-3)
     assert (small.beta, small.lam, small.obs_norm) == (1e-2, 2.0, "ema")  # appendix I.4, kept
-    # the small MuJoCo preset keeps PyTorch's init and shares u (issue 33); PointEnv and --paper draw it per pair
+    # the small MuJoCo preset keeps PyTorch's init and shares u; PointEnv and --paper draw it per pair
     assert (small.init, small.marginal_u) == ("torch", "shared")
     paper = ibol.resolve_args(ibol.Args(env="Ant", linearizer="x.pt2", paper=True))
     assert (paper.epochs, paper.num_trajectories, paper.hidden, paper.lr, paper.init) == (10_000, 64, 512, 1e-4, "authors")
     assert paper.obs_norm == "ema-step"  # [code] NormalizedEnvEx per sampling worker
     assert paper.marginal_u == ibol.resolve_args(ibol.Args(env="PointEnv")).marginal_u == "pair"  # [code] iod.py
-    assert (paper.encoder_scale_layer, small.encoder_scale_layer) == ("hidden", "output")  # follows --init
+    assert (paper.encoder_scale_layer, small.encoder_scale_layer) == ("hidden", "output")  # each preset's own
+    torch_init = ibol.resolve_args(ibol.Args(init="torch"))  # a preset value, not a rule on --init
+    assert (torch_init.init, torch_init.encoder_scale_layer) == ("torch", "hidden")
+    assert not hasattr(ibol.Args(), "baseline")  # the authors' REINFORCE has no baseline, nor has ibol.py
     hopper = ibol.resolve_args(ibol.Args(env="Hopper", linearizer="x.pt2", paper=True))
     assert hopper.num_trajectories == 32
     point = ibol.resolve_args(ibol.Args(env="PointEnv", paper=True))

@@ -154,7 +154,7 @@ def test_cli_table_and_bin_figure(tmp_path):
 
 
 def test_runs_are_coloured_by_method_and_styled_by_seed():
-    """Issue 30: a figure that mixes methods and seeds gives a method one colour (the paper's convention) and a
+    """A figure that mixes methods and seeds gives a method one colour (the paper's convention) and a
     seed one line style and marker, whatever the order of the runs; a name without _sN is a method alone."""
     names = ["ant_ibol_s1", "ant_diayn_s2", "ant_ibol_s2", "ant_diayn_s1", "goal"]
     assert [M.method_and_seed(n) for n in names] == [("ant_ibol", 1), ("ant_diayn", 2), ("ant_ibol", 2),
