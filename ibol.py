@@ -55,6 +55,11 @@ import runs
 
 @dataclass
 class Args:
+    """IBOL (appendix B-D, I.3-I.4, J). The flags come in three groups, in this order: the run (--env to
+    --bf16); the paper's hyperparameters (--num-trajectories to --no-u); how the authors' code does what the
+    appendix leaves open (--init to --eval-sample), marked [parity] where only benchmarks/authors_parity.py
+    sets a flag and [study] where a grid of ablation.py varies it."""
+
     # the run ------------------------------------------------------------------------------------------
     env: str = "PointEnv"
     """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""

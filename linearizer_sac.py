@@ -267,6 +267,17 @@ class QNet(nn.Module):
         return self.net(torch.cat([self.inputs(obs, goal), a], -1)).float().squeeze(-1)
 
 
+def make_nets(args: Args, inputs: Inputs, dim: int, goal_dim: int, act_dim: int, low, high, device) -> dict:
+    """The actor, the twin Q functions and their targets, all reading one Inputs (the state normalization and
+    the hidden location dims), on `device`."""
+    actor = Actor(inputs, dim, goal_dim, act_dim, args.hidden, low, high)
+    q1, q2, q1_t, q2_t = (QNet(inputs, dim, goal_dim, act_dim, args.hidden) for _ in range(4))
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    nets = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
+    return {k: m.to(device) for k, m in nets.items()}  # the shared Inputs move once, with the first of them
+
+
 # ----------------------------------------------------------------------------------------------------
 # rewards (appendix H)
 def inner_product_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
@@ -571,15 +582,9 @@ def main(args: Args):
         mean, std = random_state_stats(args.env, args.norm_trajectories, args.seed)
 
     device = torch.device(args.device)  # --device: the networks and their updates; rollouts stay on the CPU
-    inputs = Inputs(mean, std, loc)
     gd = goal_dims(args, dim)
-    actor = Actor(inputs, dim, len(gd), act_dim, args.hidden, low, high)
-    q1, q2, q1_t, q2_t = (QNet(inputs, dim, len(gd), act_dim, args.hidden) for _ in range(4))
-    q1_t.load_state_dict(q1.state_dict())
-    q2_t.load_state_dict(q2.state_dict())
-    nets = {"actor": actor, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t}
-    for m in nets.values():  # the shared Inputs move once, with the first of them
-        m.to(device)
+    nets = make_nets(args, Inputs(mean, std, loc), dim, len(gd), act_dim, low, high, device)
+    actor, q1, q2, q1_t, q2_t = (nets[k] for k in ("actor", "q1", "q2", "q1_t", "q2_t"))
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim  # appendix I.4: -dim(A)/2
     optimizers = {"q": torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], lr=args.lr),

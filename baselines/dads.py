@@ -277,6 +277,26 @@ def dads_reward(dyn: SkillDynamics, s: torch.Tensor, z: torch.Tensor, ds: torch.
     return math.log(num_alt + 1) - torch.log1p(diff.exp().sum(-1))
 
 
+def make_nets(args: Args, env, device) -> dict:
+    """The policy, the twin Q functions and their targets, the skill dynamics q(ds | s, z) and the state
+    normalizer, sized from the env's spaces (under --xyo the policy and Q see all but the location dims, the
+    skill dynamics only those), on `device`."""
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
+    norm = ObsNormalizer(*stats)
+    n_loc = len(env.loc_dims)
+    pi_dim, dyn_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
+    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1, q2 = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t, q2_t = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    dyn = SkillDynamics(dyn_dim, args.dim_z, args.hidden, args.components)
+    nets = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "dynamics": dyn, "obs_norm": norm}
+    return {k: nets[k].to(device) for k in nets}
+
+
 # ----------------------------------------------------------------------------------------------------
 # SAC losses
 def critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward):
@@ -452,20 +472,8 @@ def main(args: Args):
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
-             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
-    norm = ObsNormalizer(*stats)
-    n_loc = len(env.loc_dims)
-    pi_dim, dyn_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
-    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1, q2 = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1_t, q2_t = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1_t.load_state_dict(q1.state_dict())
-    q2_t.load_state_dict(q2.state_dict())
-    dyn = SkillDynamics(dyn_dim, args.dim_z, args.hidden, args.components)
-    nets = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "dynamics": dyn, "obs_norm": norm}
-    for m in (norm, pi, q1, q2, q1_t, q2_t, dyn):
-        m.to(device)
+    nets = make_nets(args, env, device)
+    pi, q1, q2, dyn, norm = (nets[k] for k in ("pi", "q1", "q2", "dynamics", "obs_norm"))
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim
     optimizers = {"q": torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr),

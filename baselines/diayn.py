@@ -249,6 +249,26 @@ def diayn_reward(disc: Discriminator, s_next: torch.Tensor, z: torch.Tensor, add
     return r
 
 
+def make_nets(args: Args, env, device) -> dict:
+    """The policy, the twin Q functions and their targets, the discriminator q(z | s') and the state
+    normalizer, sized from the env's spaces (under --xyo the policy and Q see all but the location dims, the
+    discriminator only those), on `device`."""
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
+    norm = ObsNormalizer(*stats)
+    n_loc = len(env.loc_dims)
+    pi_dim, disc_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
+    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1, q2 = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t, q2_t = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
+    q1_t.load_state_dict(q1.state_dict())
+    q2_t.load_state_dict(q2.state_dict())
+    disc = Discriminator(disc_dim, args.dim_z, args.hidden)
+    nets = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "disc": disc, "obs_norm": norm}
+    return {k: nets[k].to(device) for k in nets}
+
+
 # ----------------------------------------------------------------------------------------------------
 # SAC losses
 def critic_loss(args, b, pi, q1, q2, q1_t, q2_t, alpha, reward):
@@ -422,20 +442,8 @@ def main(args: Args):
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
-             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
-    norm = ObsNormalizer(*stats)
-    n_loc = len(env.loc_dims)
-    pi_dim, disc_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
-    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1, q2 = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1_t, q2_t = QNet(pi_dim, args.dim_z, act_dim, args.hidden), QNet(pi_dim, args.dim_z, act_dim, args.hidden)
-    q1_t.load_state_dict(q1.state_dict())
-    q2_t.load_state_dict(q2.state_dict())
-    disc = Discriminator(disc_dim, args.dim_z, args.hidden)
-    nets = {"pi": pi, "q1": q1, "q2": q2, "q1_t": q1_t, "q2_t": q2_t, "disc": disc, "obs_norm": norm}
-    for m in (norm, pi, q1, q2, q1_t, q2_t, disc):
-        m.to(device)
+    nets = make_nets(args, env, device)
+    pi, q1, q2, disc, norm = (nets[k] for k in ("pi", "q1", "q2", "disc", "obs_norm"))
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=True)
     target_entropy = -args.target_entropy_scale * act_dim
     optimizers = {"q": torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=args.lr),

@@ -238,6 +238,20 @@ class TrajectoryEncoder(nn.Module):
         return self.mean(h).float(), self.log_std(h).float().exp()  # float32 under --bf16
 
 
+def make_nets(args: Args, env, device) -> dict:
+    """The policy, the decoder q(z | s_0:T) and the state normalizer, sized from the env's spaces (under --xyo
+    the policy sees all but the location dims, the decoder only those), on `device`."""
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
+             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
+    norm = ObsNormalizer(*stats)
+    n_loc = len(env.loc_dims)
+    pi_dim, dec_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
+    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
+    decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
+    return {"pi": pi.to(device), "decoder": decoder.to(device), "obs_norm": norm.to(device)}
+
+
 def log_normal(x, mean, std):
     """log N(x; mean, std^2) summed over the last dim."""
     return (-0.5 * ((x - mean) / std).pow(2) - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
@@ -388,17 +402,8 @@ def main(args: Args):
     device = torch.device(args.device)  # --device: the networks and their updates; the env stays on the CPU
     low, high = torch.as_tensor(env.action_space.low).to(device), torch.as_tensor(env.action_space.high).to(device)
 
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    stats = (map(torch.as_tensor, pointenv.random_state_stats(env, 10_000, args.seed)) if args.obs_norm == "random"
-             else (torch.zeros(obs_dim), torch.ones(obs_dim)))  # appendix I.4
-    norm = ObsNormalizer(*stats)
-    n_loc = len(env.loc_dims)
-    pi_dim, dec_dim = (obs_dim - n_loc, n_loc) if args.xyo else (obs_dim, obs_dim)
-    pi = BetaPolicy(pi_dim, args.dim_z, act_dim, args.hidden)
-    decoder = TrajectoryEncoder(dec_dim, args.dim_z, args.hidden, args.encoder_init_std, args.encoder_mean_scale)
-    nets = {"pi": pi, "decoder": decoder, "obs_norm": norm}
-    for m in (norm, pi, decoder):
-        m.to(device)
+    nets = make_nets(args, env, device)
+    pi, decoder, norm = nets["pi"], nets["decoder"], nets["obs_norm"]
     optimizer = torch.optim.Adam([*pi.parameters(), *decoder.parameters()], lr=args.lr)
     start = 0 if ckpt is None else restore(ckpt, ckpt_in, nets, optimizer, env, device)
     if ckpt is not None and args.export_skills:  # the skill policy of this checkpoint, nothing trained

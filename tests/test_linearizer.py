@@ -67,6 +67,24 @@ def test_reward_normalization_keeps_the_alive_bonus_where_episodes_end():
     assert (ant.mean, ant.var) == pytest.approx((0.99 * mean + 0.01 * 2.0, 0.99 * var + 0.01 * 2.0))
 
 
+def test_transitions_keep_the_live_steps_with_the_time_limit_and_the_fall_terminal():
+    """Two 4-step episodes of a 1-d state, macro step 2: the first runs to the horizon, the second ends after
+    its second action. Rewards are the inner-product reward plus the alive bonus; done is 1 at the time limit
+    and at the step into the fall; the steps after the fall are dropped."""
+    import linearizer_sac as L
+    args = L.Args(env="Humanoid", macro_step=2, alive_bonus=0.5, reward="inner")
+    states = torch.tensor([[0.0, 1, 2, 3, 4], [0.0, 2, 4, 4, 4]])[..., None]  # (2, T + 1, 1)
+    actions = torch.arange(8, dtype=torch.float32).reshape(2, 4, 1)
+    alive = torch.tensor([[1.0, 1, 1, 1], [1.0, 1, 0, 0]])
+    goals = torch.tensor([[1.0], [-1.0]])
+    flat, rewards = L.transitions(args, states, actions, alive, goals, torch.zeros(1), torch.ones(1), [0])
+    # macro step i earns <g, s_{2(i+1)} - s_{2i}> / sqrt(1), spread over its 2 steps: episode 1 moves +2 per macro step
+    assert rewards.tolist() == [[1.5, 1.5, 1.5, 1.5], [-1.5, -1.5, 0.5, 0.5]]
+    assert flat["a"].view(-1).tolist() == [0, 1, 2, 3, 4, 5]  # 4 + 2 live steps
+    assert flat["done"].view(-1).tolist() == [0, 0, 0, 1, 0, 1]  # the time limit [code], then the fall
+    assert flat["next"].view(-1).tolist() == [1, 2, 3, 4, 2, 4] and flat["goal"].view(-1).tolist() == [1] * 4 + [-1] * 2
+
+
 def test_cli_end_to_end_without_buffer(tiny_linearizer):
     r = tiny_linearizer
     for f in ("args.json", "checkpoint.pt", "linearizer.pt2", "metrics.json", "traces.png"):
