@@ -58,26 +58,25 @@ class Args:
     """IBOL (appendix B-D, I.3-I.4, J). The flags come in three groups, in this order: the run (--env to
     --bf16); the paper's hyperparameters (--num-trajectories to --no-u); how the authors' code does what the
     appendix leaves open (--init to --eval-sample), marked [parity] where only benchmarks/authors_parity.py
-    sets a flag and [study] where a grid of ablation.py varies it."""
+    sets a flag and [study] where a grid of ablation.py varies it. None: the env preset (PRESETS, PAPER)."""
 
-    # the run ------------------------------------------------------------------------------------------
+    # the run
     env: str = "PointEnv"
-    """environment name (pointenv.ENV_NAMES): PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer"""
+    """PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer (pointenv.ENV_NAMES)"""
     linearizer: Optional[str] = None
-    """linearizer.pt2 of a linearizer_sac.py run: IBOL acts with goals held for l steps of it (appendix H)"""
+    """linearizer.pt2 of a linearizer_sac.py run: IBOL's actions are goals held for l steps of it (appendix H)"""
     paper: bool = False
-    """the paper's settings for the env (appendix I.3-I.4, J): epochs, width, trajectories, lr, init, normalizer"""
+    """the paper's settings (appendix I.3-I.4, J): epochs, width, trajectories, lr, init, normalizer"""
     seed: int = 1
     """seed of random, numpy, torch and the env"""
     epochs: Optional[int] = None
-    """training epochs (default: the env preset, 800 on PointEnv; appendix J trains 5e3: --paper)"""
+    """training epochs (800 on PointEnv; appendix J trains 5e3: --paper)"""
     eval_every: int = 1000
     """epochs between evaluations (metrics.json, traces.png); the last epoch always evaluates"""
     eval_trajectories: int = 2000
-    """trajectories with z ~ r(z) for the metrics (appendix I.6: 2000)"""
+    """skills z ~ r(z) evaluated for the metrics (appendix I.6: 2000)"""
     capture_video: bool = False
-    """MuJoCo only, optional: at the end, skills.gif of 8 skills z (radius 1.5, 8 angles) rendered headless
-    (pointenv.record_video, about 1 minute)"""
+    """MuJoCo: at the end, skills.gif of 8 skills z (radius 1.5, 8 angles) rendered headless (about 1 minute)"""
     exp_name: str = "ibol"
     """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
     run_dir: Optional[str] = None
@@ -87,20 +86,17 @@ class Args:
     resume: Optional[str] = None
     """continue the run of this checkpoint.pt with its saved args (only --epochs may change)"""
     export_skills: bool = False
-    """with --resume on a linearizer run: only write its skill_policy.pt2 (downstream.py's input) from that
-    checkpoint, then exit"""
+    """with --resume on a linearizer run: only write that checkpoint's skill_policy.pt2 (downstream.py's input)"""
     threads: int = 2
-    """torch CPU threads (docs/running.md); use 1 per run when running several runs side by side"""
+    """torch CPU threads; 1 per run when running several side by side (docs/running.md)"""
     workers: int = 2
     """processes stepping the linearized MuJoCo envs"""
     device: Optional[Literal["cpu", "cuda", "mps"]] = None
-    """where the networks, the losses and the L-sample marginal run (default cpu); the envs step on the CPU
-    and the checkpoints are saved on it. On --resume: the run's own device unless given"""
+    """where the networks and losses run (default cpu; the envs and checkpoints stay on it; --resume: the run's)"""
     bf16: bool = False
-    """bfloat16 autocast for the losses and the marginal (--device cpu or cuda); the Beta and Gaussian
-    parameters stay float32; it pays only on hardware with bf16 matrix units"""
+    """bfloat16 autocast of the losses and the marginal (cpu or cuda; the Beta and Gaussian parameters stay float32)"""
 
-    # the paper's hyperparameters (appendix I.3-I.4, J); None: the env preset (PRESETS, PAPER) ----------
+    # the paper's hyperparameters (appendix I.3-I.4, J)
     num_trajectories: Optional[int] = None
     """trajectories sampled per epoch (appendix I.4: 64)"""
     grad_steps: int = 4
@@ -120,29 +116,22 @@ class Args:
     num_z_samples: int = 16
     """K, samples z ~ p_phi(z|s_0:T) per trajectory ([code] 16)"""
     obs_norm: Optional[Literal["random", "ema", "ema-step", "none"]] = None
-    """state normalization (appendix I.4): random = mean/std of 10000 random-action trajectories (PointEnv),
-    ema = an exponential moving average updated once an epoch over the batch (the small MuJoCo preset),
-    ema-step = [code] NormalizedEnvEx: each state updates its worker's average, then is normalized by it
-    (--paper on MuJoCo)"""
+    """state normalization (appendix I.4): random = random-action statistics (PointEnv); ema = a moving average
+    over each epoch's batch (small MuJoCo); ema-step = [code] NormalizedEnvEx, per state and worker (--paper)"""
     no_u: bool = False
-    """appendix J's ablation (figure 8, last row): drop u; an LSTM sampling policy, exact log pi_s, no
-    auxiliary term"""
+    """appendix J's ablation (figure 8, last row): no u, an LSTM sampling policy, exact log pi_s, no lambda term"""
 
-    # how the authors' code does what the appendix leaves open ([code]): for the parity tool
-    # (benchmarks/authors_parity.py) and the init studies (ablation.py init); None: the env preset ----------
+    # how the authors' code does what the appendix leaves open ([code])
     init: Optional[Literal["authors", "torch"]] = None
-    """[study] weight init: authors = [code] Xavier-uniform weights and zero biases in pi_s, pi_z and the
-    encoder's heads; torch = PyTorch's default Linear init (the small MuJoCo preset's)"""
+    """[study] weight init: authors = [code] Xavier-uniform weights, zero biases; torch = PyTorch's (small MuJoCo)"""
     marginal_u: Optional[Literal["pair", "shared"]] = None
-    """[study] u_j of the marginal log pi_s(g|s): pair = L fresh samples for every (s, g) pair ([code]
-    iod.py:1092); shared = one set of L samples for the whole batch (the small MuJoCo preset's)"""
+    """[study] the marginal's u_j: pair = L fresh per (s, g) ([code] iod.py:1092); shared = one set (small MuJoCo)"""
     encoder_scale_layer: Optional[Literal["hidden", "output"]] = None
-    """[study] the layer --encoder-mean-scale multiplies: hidden = the last hidden Linear, the one [code]
-    get_last_linear_layers()['mean'] resolves to; output = the output Linear (the small MuJoCo preset's)"""
+    """[study] the x10 on the encoder mean's last hidden Linear ([code] get_last_linear_layers) or its output one"""
     encoder_init_std: float = 0.1
     """initial std of p_phi(z|s_0:T) ([code] te_init_std)"""
     encoder_mean_scale: float = 10.0
-    """scale of the initial weights of one layer of the encoder mean's MLP ([code] te_w_scale)"""
+    """the x10: scale of the initial weights of one layer of the encoder mean's MLP ([code] te_w_scale)"""
     alpha_s: float = 1.0
     """weight of the marginal entropy reward -log pi_s(g|s) in pi_s's return ([code] alpha, 1.0)"""
     ema_rate: float = 0.001
@@ -150,10 +139,9 @@ class Args:
     norm_workers: int = 8
     """ema-step: sets of statistics, one per sampling worker of the authors' code ([code] --n_parallel 8)"""
     recompute_marginal: bool = False
-    """[parity] re-estimate log pi_s(g|s) before each gradient step as the authors' code does; by default it
-    is estimated once per epoch, under the policy that sampled the batch (docs/ibol.md)"""
+    """[parity] re-estimate log pi_s(g|s) before each gradient step (default: once an epoch, docs/ibol.md)"""
     encode_final_state: bool = True
-    """feed s_T to the encoder (appendix B: s_0:T); [parity] False feeds s_0..s_{T-1} as the authors' code does"""
+    """feed s_T to the encoder (appendix B: s_0:T); [parity] False feeds s_0..s_{T-1} as the authors' code"""
     eval_sample: bool = False
     """evaluate with actions sampled from pi_z instead of its mode"""
 

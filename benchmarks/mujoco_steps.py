@@ -97,8 +97,8 @@ def main():
         qo = torch.optim.Adam([*q1.parameters(), *q2.parameters()], 3e-4)
         po = torch.optim.Adam(actor.net.parameters(), 3e-4)
         b = 2048
-        batch = [torch.randn(b, dim), torch.rand(b, goal_dim) * 2 - 1, torch.rand(b, act) * 2 - 1, torch.randn(b),
-                 torch.randn(b, dim), torch.zeros(b)]
+        batch = dict(obs=torch.randn(b, dim), goal=torch.rand(b, goal_dim) * 2 - 1, a=torch.rand(b, act) * 2 - 1,
+                     r=torch.randn(b), next=torch.randn(b, dim), done=torch.zeros(b))
         for threads in (1, 2):
             torch.set_num_threads(threads)
             k, t = 0, time.perf_counter()

@@ -47,8 +47,8 @@ def main():
     qo = torch.optim.Adam([*q1.net.parameters(), *q2.net.parameters()], 3e-4)
     po = torch.optim.Adam(actor.net.parameters(), 3e-4)
     b = a.batch
-    batch = [torch.randn(b, dim), torch.rand(b, goal_dim) * 2 - 1, torch.rand(b, act) * 2 - 1, torch.randn(b),
-             torch.randn(b, dim), torch.zeros(b)]
+    batch = dict(obs=torch.randn(b, dim), goal=torch.rand(b, goal_dim) * 2 - 1, a=torch.rand(b, act) * 2 - 1,
+                 r=torch.randn(b), next=torch.randn(b, dim), done=torch.zeros(b))
     alpha = torch.tensor(0.1)
     cpu = torch.device("cpu")
 
