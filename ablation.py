@@ -5,6 +5,8 @@
   python ablation.py compare     # appendix E, F, I.6: IBOL and the baselines at equal budgets, over seeds
   python ablation.py compare --env Ant   # the same with the '-L' baselines on the shipped linearizer, plus
                                          # appendix G's figure 5 (external returns)
+  python ablation.py compare-paper   # the same on Ant at the methods' --paper settings (appendix I.3-I.4),
+                                     # 300 epochs of 64 trajectories: the small grid's 3.84 M env steps
   python ablation.py xyo         # appendix I.2, figure 7: DIAYN-, VALOR-, DADS-XYO on the Ant linearizer
   python ablation.py init        # IBOL with PyTorch's or the authors' init ([code]), u shared or per pair
   python ablation.py marginal-u  # IBOL on the Ant linearizer with the marginal's u per pair or shared

@@ -113,6 +113,28 @@ def compare_grid(seeds, epochs=None, env="PointEnv", methods=None):
             for seed in seeds for m in (methods or METHODS)]
 
 
+# The four methods at their --paper settings (appendix I.3-I.4: 64 trajectories an epoch, width 512, lr 1e-4,
+# the authors' init and normalizer) at the small grid's env steps: 300 epochs x 64 trajectories x 200 env steps
+# = 3.84 M, what records/ant_1200 reaches in 1200 epochs of 16. Evaluated every 75 epochs, the same env steps
+# (0.96 M) between evaluations as there; a run continued to more epochs keeps that (a resume keeps its args).
+PAPER_COMPARE_EPOCHS = 300
+PAPER_EVAL_EVERY = 75
+# relative seconds per epoch at --paper on the Ant linearizer (benchmarks/paper_epoch.py, docs/ablation.md)
+PAPER_COST = {"IBOL": 1.0, "DIAYN": 1.0, "VALOR": 1.0, "DADS": 1.0}
+
+
+def compare_paper_grid(seeds, epochs=None, env="Ant", methods=None):
+    """The compare grid's MuJoCo cells (same names, the shipped linearizer, one worker each) with --paper,
+    PAPER_COMPARE_EPOCHS, evaluated every PAPER_EVAL_EVERY epochs."""
+    epochs = epochs or PAPER_COMPARE_EPOCHS
+    cells = compare_grid(seeds, epochs, env=env, methods=methods)
+    for c in cells:
+        i = c.args.index("--eval-every")
+        c.args = [*c.args[:i], "--eval-every", str(min(PAPER_EVAL_EVERY, epochs)), *c.args[i + 2:], "--paper"]
+        c.cost = PAPER_COST[c.group]
+    return cells
+
+
 def xyo_grid(seeds, epochs=None, env="Ant", methods=None):
     """Appendix I.2, figure 7: DIAYN-XYO, VALOR-XYO and DADS-XYO on the shipped linearizer (--xyo: the x-y
     prior; the location dims hidden from the policy and given alone to the discriminator, decoder or skill
@@ -229,6 +251,8 @@ GRIDS = {
                       title="baselines on PointEnv (appendix J, figure 9)"),
     "compare": Grid(compare_grid, (1, 2, 3), f"{COMPARE_EPOCHS} ({MUJOCO_COMPARE_EPOCHS} on MuJoCo)", "compare",
                     envs=("PointEnv", *MUJOCO_ENVS), methods=True),
+    "compare-paper": Grid(compare_paper_grid, (1, 2), f"{PAPER_COMPARE_EPOCHS}", "compare", envs=MUJOCO_ENVS,
+                          methods=True),
     "xyo": Grid(xyo_grid, (1,), f"{MUJOCO_COMPARE_EPOCHS}", "traces", envs=MUJOCO_ENVS, methods=True,
                 title="appendix I.2, figure 7: the baselines with the x-y prior (-XYO)"),
     "init": Grid(init_grid, (1, 2, 3), "600 (1000 on MuJoCo)", "curves", envs=("PointEnv", *MUJOCO_ENVS)),

@@ -183,6 +183,19 @@ def test_the_mujoco_compare_grid_gives_every_method_the_same_env_steps():
     assert os.path.isfile(os.path.join(G.REPO, "checkpoints", "hopper_linearizer.pt2"))
 
 
+def test_the_paper_settings_grid_is_the_compare_grid_with_paper_at_its_env_steps():
+    """300 epochs x 64 trajectories (--paper) = the small grid's 1200 x 16: the same cells, names and
+    linearizer, --paper last, evaluated every 75 epochs (0.96 M env steps, as the small grid's 300)."""
+    small, (paper, env) = G.compare_grid((1, 2), env="Ant"), ablation.grid_cells(ablation.parse(["compare-paper"])[1])
+    assert env == "Ant" and [c.name for c in paper] == [c.name for c in small] and {c.epochs for c in paper} == {300}
+    for s, p in zip(small, paper):
+        i = s.args.index("--eval-every")
+        assert p.args == [*s.args[:i], "--eval-every", "75", *s.args[i + 2:], "--paper"] and p.col == s.col
+    one = ["compare-paper", "--seeds", "3", "--methods", "IBOL", "--epochs", "50"]
+    ibol, _ = ablation.grid_cells(ablation.parse(one)[1])
+    assert [(c.name, c.epochs, c.args[c.args.index("--eval-every") + 1]) for c in ibol] == [("ant_ibol_s3", 50, "50")]
+
+
 def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path):
     runs = G.compare_grid((1,), epochs=5, env="Ant")
     for i, r in enumerate(runs):
