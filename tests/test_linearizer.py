@@ -331,6 +331,21 @@ def test_benchmark_paper_costs_prints_the_projection(tmp_path):
     assert len(row) == 1 and float(row[0].split("|")[2]) > 0 and "5,000" in row[0], out
 
 
+def test_benchmark_paper_epoch_splits_each_methods_epoch_into_parts_that_add_up(tmp_path):
+    out = run("benchmarks/paper_epoch.py", "--methods", "ibol", "dads", "--epochs", "1", "--trajectories", "2",
+              "--threads", "1", "--workers", "1", cwd=tmp_path).stdout
+    tables = out.split("\n\n")[1:]
+    assert [t.split(":")[0] for t in tables] == ["ibol", "dads"] and "2 trajectories, width 512" in tables[0], out
+    for t in tables:
+        rows = {r.split("|")[1].strip(): r.split("|")[2:4] for r in t.splitlines() if r.startswith("| ")}
+        total = float(rows["**the epoch**"][0].strip("* "))
+        parts = ("in a worker", "the pipes", "forward", "backward", "Adam", "**", "part")  # the sub-rows, the header
+        top = [float(v[0]) for k, v in rows.items() if not k.startswith(parts)]
+        assert total > 0 and abs(sum(top) - total) <= 0.002 + 0.01 * total, t  # the top-level parts add up
+        assert float(rows["in a worker: the physics (mj_step)"][0]) > 0, t
+    assert "L-sample marginal" in tables[0] and "skill dynamics, relabelling" in tables[1]
+
+
 def test_benchmark_ibol_epoch_prints_every_share_against_another_checkout(tmp_path):
     out = run("benchmarks/ibol_epoch.py", "--threads", "1", "--epochs", "1", "--against", REPO, cwd=tmp_path).stdout
     rows = [line for line in out.splitlines() if line.strip().startswith("1 ")]
