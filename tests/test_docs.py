@@ -77,10 +77,11 @@ SCRIPTS = [c for c in COMMANDS if c not in GRIDS]
 # in tests/test_baselines.py and in the commands above). Every run of the whole grid still parses, below.
 GRID_CUT = {"compare": ["--seeds", "1", "2"], "ibol": [], "baselines": [], "init": [], "coverage": ["--seeds", "1"],
             "xyo": ["--seeds", "1", "--methods", "DADS"], "downstream": ["--seeds", "1", "--tasks", "AntGoal"],
-            "marginal-u": ["--seeds", "1"]}
+            "marginal-u": ["--seeds", "1"], "compare-paper": ["--seeds", "1", "--methods", "IBOL"]}
 COMPOSED = {"compare": "compare_table.md", "ibol": "ibol_traces.png", "baselines": "baselines_traces.png",
             "init": "init_curves.png", "coverage": "coverage_coverage.png", "xyo": "xyo_traces.png",
-            "downstream": "downstream_curves.md", "marginal-u": "marginal-u_curves.png"}
+            "downstream": "downstream_curves.md", "marginal-u": "marginal-u_curves.png",
+            "compare-paper": "compare-paper_curves.png"}
 
 
 @pytest.mark.parametrize("command", SCRIPTS)
