@@ -72,6 +72,9 @@ def parse(argv):
                         "one-machine cluster started here) or the head's HOST:PORT (docs/cluster.md)")
     p.add_argument("--ray-retries", type=int, default=3,
                    help="--ray: how often a cell whose worker or node was lost starts again from its last checkpoint")
+    p.add_argument("--beside", default=None, metavar="DIR",
+                   help="compare-paper: runs or records of the same cells at the small preset (records/ant_1200), "
+                        "composed beside these per method: GRID_settings.png and .md")
     p.add_argument("--compose-only", action="store_true", help="only redraw the figure from finished cells")
     p.add_argument("--dry-run", action="store_true", help="print the commands and exit")
     return p, p.parse_args(argv)
@@ -97,6 +100,9 @@ def grid_cells(a):
     unknown = [t for t in a.tasks or () if t not in G.DOWNSTREAM_TASKS]
     if unknown:
         fail(f"unknown task {', '.join(unknown)}; known: {', '.join(G.DOWNSTREAM_TASKS)}")
+    if a.beside is not None and (a.grid != "compare-paper" or not os.path.isdir(a.beside)):
+        fail(f"--beside {a.beside}: " + ("no such folder" if a.grid == "compare-paper" else
+                                          "is for the compare-paper grid"))
     if a.methods == ["IBOL"] and a.grid == "xyo":
         fail("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
     cells = G.cells_of(a.grid, a.seeds, a.epochs, env=env, methods=a.methods,
@@ -168,6 +174,10 @@ def main(argv=None):
             print(f"ablation.py: {len(failed)} cells did not finish: {', '.join(failed)}", file=sys.stderr)
     path = figures.compose(a.grid, cells, out)
     print(f"composed {path}" if path else "nothing to compose yet")
+    if a.beside:  # the small preset (--beside) and --paper (these cells) per method
+        both = figures.compose_settings(cells, {"small preset": a.beside, "--paper": out},
+                                        os.path.join(out, f"{a.grid}_settings.png"))
+        print(f"composed {both}" if both else f"--beside {a.beside}: no curve of these cells to compose")
     return cells
 
 

@@ -302,6 +302,64 @@ def compose_traces_and_table(grid: str, cells, out: str, prefix: str):
     return compose_traces(cells, out, GRIDS[grid].title, f"{prefix}_traces.png")
 
 
+SETTINGS_COLUMNS = (("low-bias I", "low_bias_mi", "low_bias_chance", 3), ("1 m cells", "visited_cells_1m", None, 0),
+                    ("SEPIN@1", "sepin1", "sepin1_chance", 3), ("WSEPIN", "wsepin", "wsepin_chance", 3))
+
+
+def compose_settings(cells, settings: dict, path: str):
+    """Each method under two settings (`settings`: {label: folder holding runs or records of the cells'
+    names}), against env steps: one row of panels per method (low-bias I with its chance dotted, the 1 m x 1 m
+    cells), and a table of every evaluation (mean ± std over seeds, chance in brackets) beside it (.md)."""
+    data = {}  # method -> setting -> (env steps (n,), {key: (seeds, n)})
+    for method in dict.fromkeys(r.group for r in cells):
+        for label, folder in settings.items():
+            curves = [c for c in (metrics.load_curve(os.path.join(folder, r.name)) for r in cells
+                                  if r.group == method) if c]
+            n = min((len(c) for c in curves), default=0)
+            if n:
+                keys = [k for _, k, ch, _ in SETTINGS_COLUMNS] + [ch for _, _, ch, _ in SETTINGS_COLUMNS if ch]
+                data.setdefault(method, {})[label] = (np.array([p["env_steps"] for p in curves[0][:n]]), {
+                    k: np.array([[np.nan if p.get(k) is None else p[k] for p in c[:n]] for c in curves]) for k in keys})
+    if not data:
+        return None
+    col = {r.group: r.col or r.group for r in cells}
+    fig, axes = subplots(len(data), 2, squeeze=False, figsize=(11, 3.6 * len(data)))
+    for ax_row, (method, by) in zip(axes, data.items()):
+        for i, (label, (steps, v)) in enumerate(by.items()):
+            x, color = steps / 1e6, f"C{i}"
+            for ax, key in zip(ax_row, ("low_bias_mi", "visited_cells_1m")):
+                ax.plot(x, v[key].mean(0), "o-", color=color, ms=3, label=f"{label} ({n_seeds(len(v[key]))})")
+                ax.fill_between(x, v[key].min(0), v[key].max(0), color=color, alpha=0.2)
+            ax_row[0].plot(x, v["low_bias_chance"].mean(0), ":", color=color)
+        ax_row[0].set(title=col[method], xlabel="env steps (millions)", ylabel="low-bias I(Z; S_T), nats")
+        ax_row[1].set(title=col[method], xlabel="env steps (millions)", ylabel="1 m x 1 m cells visited")
+        for ax in ax_row:
+            ax.grid(alpha=0.3)
+        ax_row[0].legend(fontsize=8)
+    fig.suptitle("each method under both settings: mean over seeds, shaded min-max; dotted: chance (z permuted)",
+                 fontsize=9)
+    save(fig, path)
+
+    def pm(v, key, j, digits):
+        y = v[key][:, j]
+        if not np.isfinite(y).all():
+            return ""
+        return f"{y.mean():.{digits}f}" + (f" ± {y.std():.{digits}f}" if len(y) > 1 else "")
+    lines = ["Each method under both settings at every evaluation: mean ± std over seeds, chance (z permuted) in "
+             "brackets.", "", "| method | setting | env steps | seeds | " + " | ".join(c[0] for c in SETTINGS_COLUMNS)
+             + " |", "|---|---|---|---|" + "---|" * len(SETTINGS_COLUMNS)]
+    for method, by in data.items():
+        for label, (steps, v) in by.items():
+            for j, s in enumerate(steps):
+                row = [pm(v, k, j, d) + (f" ({np.nanmean(v[ch][:, j]):.{d}f})" if ch else "")
+                       for _, k, ch, d in SETTINGS_COLUMNS]
+                seeds = len(v["low_bias_mi"])
+                lines.append(f"| {col[method]} | {label} | {s / 1e6:.2f} M | {seeds} | " + " | ".join(row) + " |")
+    with open(path.replace(".png", ".md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return path
+
+
 def compose_marginal_u(grid: str, cells, out: str, prefix: str):
     traces = compose_traces(cells, out, "IBOL: u per pair against u shared, the 49 fixed skills per seed",
                             f"{prefix}_traces.png")

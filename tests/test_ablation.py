@@ -196,6 +196,40 @@ def test_the_paper_settings_grid_is_the_compare_grid_with_paper_at_its_env_steps
     assert [(c.name, c.epochs, c.args[c.args.index("--eval-every") + 1]) for c in ibol] == [("ant_ibol_s3", 50, "50")]
 
 
+def test_the_settings_composer_puts_each_methods_two_settings_side_by_side(tmp_path, capsys):
+    """Designed curves: IBOL at two seeds under both settings, DIAYN under one; the table's means, stds and
+    chance levels are the exact values, and ablation.py --beside composes the same from the CLI."""
+    def curve(folder, name, points):
+        os.makedirs(tmp_path / folder / name)
+        with open(tmp_path / folder / name / "curve.jsonl", "w") as f:
+            for steps, mi, cells in points:
+                f.write(json.dumps({"epoch": steps // 12800, "env_steps": steps, "low_bias_mi": mi,
+                                    "low_bias_chance": 0.4, "visited_cells_1m": cells, "sepin1": 2.5,
+                                    "sepin1_chance": 2.6, "wsepin": 2.4, "wsepin_chance": 2.5}) + "\n")
+    curve("small", "ant_ibol_s1", [(960000, 0.7, 500), (1920000, 1.1, 800)])
+    curve("small", "ant_ibol_s2", [(960000, 0.9, 600), (1920000, 1.3, 900)])
+    curve("paper", "ant_ibol_s1", [(960000, 1.5, 1000)])
+    curve("small", "ant_diayn_s1", [(960000, 1.2, 700)])
+    cells = G.compare_paper_grid((1, 2), methods=["IBOL", "DIAYN"])
+    settings = {"small preset": str(tmp_path / "small"), "--paper": str(tmp_path / "paper")}
+    path = figures.compose_settings(cells, settings, str(tmp_path / "s.png"))
+    rows = [r for r in open(path.replace(".png", ".md")).read().splitlines() if r.startswith("| IBOL") or
+            r.startswith("| DIAYN")]
+    same = "2.500 ± 0.000 (2.600) | 2.400 ± 0.000 (2.500) |"  # SEPIN@1 and WSEPIN: equal in both seeds
+    assert rows == [
+        "| IBOL | small preset | 0.96 M | 2 | 0.800 ± 0.100 (0.400) | 550 ± 50 | " + same,
+        "| IBOL | small preset | 1.92 M | 2 | 1.200 ± 0.100 (0.400) | 850 ± 50 | " + same,
+        "| IBOL | --paper | 0.96 M | 1 | 1.500 (0.400) | 1000 | 2.500 (2.600) | 2.400 (2.500) |",
+        "| DIAYN-L | small preset | 0.96 M | 1 | 1.200 (0.400) | 700 | 2.500 (2.600) | 2.400 (2.500) |"]
+    assert os.path.getsize(path) > 10_000
+    for grid, folder, message in (("compare", "small", "is for the compare-paper grid"),
+                                  ("compare-paper", "none", "no such folder")):
+        with pytest.raises(SystemExit) as e:
+            ablation.main([grid, "--beside", str(tmp_path / folder), "--compose-only"])
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and len(err.splitlines()) == 1 and err.endswith(message), err
+
+
 def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path):
     runs = G.compare_grid((1,), epochs=5, env="Ant")
     for i, r in enumerate(runs):
