@@ -245,7 +245,7 @@ def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path
 @pytest.mark.parametrize("args, message", [
     (["compare", "--env", "Humanoid"], "--env Humanoid: no shipped linearizer in checkpoints/"),
     (["compare", "--methods", "IBOL", "Nope"], "unknown method Nope"),
-    (["ibol", "--env", "Ant"], "--env is for the compare, xyo, init, marginal-u grids"),
+    (["ibol", "--env", "Ant"], "--env is for the compare, compare-paper, xyo, init, marginal-u grids"),
     (["downstream", "--tasks", "AntGoal", "HumanoidGoal"], "unknown task HumanoidGoal"),
     (["compare", "--tasks", "AntGoal"], "--tasks is for the downstream grid"),
 ])

@@ -171,8 +171,10 @@ def killed_launcher(cluster, local_records, tmp_path):
     assert "stopped with a checkpoint (exit 130)" in text and "run the same command again to resume" in text, (text, epochs(), [(out / f"{n}.log").read_text()[-600:] for n in NAMES])
     stopped = epochs()  # a cell that had not reached its first checkpoint yet has none
     assert all(e < 40 for e in stopped) and max(stopped) > 0
-    logs = {n: (out / f"{n}.log").read_text() for n in NAMES}
-    assert all("SIGINT" in logs[n] for n, e in zip(NAMES, stopped) if e), (text, stopped, logs)
+    # the cells with a checkpoint were stopped by the signal; one that had not started yet (a loaded machine)
+    # has no log
+    logs = {n: (out / f"{n}.log").read_text() for n, e in zip(NAMES, stopped) if e}
+    assert all("SIGINT" in log for log in logs.values()), (text, stopped, logs)
     proc = cluster.ablation(*grid, cwd=tmp_path)
     wait_for(lambda: max(epochs()) > max(stopped), 120, "a newer checkpoint to reach the launcher")
     proc.kill()  # SIGKILL: no handler runs; Ray ends the launcher's tasks, their scripts die with them
