@@ -332,10 +332,10 @@ def test_benchmark_paper_costs_prints_the_projection(tmp_path):
 
 
 def test_benchmark_paper_epoch_splits_each_methods_epoch_into_parts_that_add_up(tmp_path):
-    out = run("benchmarks/paper_epoch.py", "--methods", "ibol", "dads", "--epochs", "1", "--trajectories", "2",
+    out = run("benchmarks/paper_epoch.py", "--methods", "ibol", "valor", "--epochs", "1", "--trajectories", "2",
               "--threads", "1", "--workers", "1", cwd=tmp_path).stdout
     tables = out.split("\n\n")[1:]
-    assert [t.split(":")[0] for t in tables] == ["ibol", "dads"] and "2 trajectories, width 512" in tables[0], out
+    assert [t.split(":")[0] for t in tables] == ["ibol", "valor"] and "2 trajectories, width 512" in tables[0], out
     for t in tables:
         rows = {r.split("|")[1].strip(): r.split("|")[2:4] for r in t.splitlines() if r.startswith("| ")}
         total = float(rows["**the epoch**"][0].strip("* "))
@@ -343,7 +343,7 @@ def test_benchmark_paper_epoch_splits_each_methods_epoch_into_parts_that_add_up(
         top = [float(v[0]) for k, v in rows.items() if not k.startswith(parts)]
         assert total > 0 and abs(sum(top) - total) <= 0.002 + 0.01 * total, t  # the top-level parts add up
         assert float(rows["in a worker: the physics (mj_step)"][0]) > 0, t
-    assert "L-sample marginal" in tables[0] and "skill dynamics, relabelling" in tables[1]
+    assert "L-sample marginal" in tables[0] and "`gradient_steps` x 1" in tables[1]
 
 
 def test_benchmark_ibol_epoch_prints_every_share_against_another_checkout(tmp_path):
