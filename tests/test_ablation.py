@@ -398,7 +398,9 @@ def test_the_shipped_records_match_their_grids():
     from grids import migrate
 
     found, stale = migrate.main([os.path.join(G.REPO, "records"), "--check"])
-    assert len(found) == 50 and all(os.path.isfile(os.path.join(r, "provenance.json")) for r in found)
+    on_disk = [d for d, _, files in os.walk(os.path.join(G.REPO, "records")) if "command.json" in files]
+    assert sorted(found) == sorted(on_disk) and len(found) >= 51  # 51 when the paper-settings grid began
+    assert all(os.path.isfile(os.path.join(r, "provenance.json")) for r in found)
     assert all(not os.path.exists(os.path.join(r, "machine.json")) for r in found)
     assert sorted(os.path.basename(os.path.dirname(r)) for r in stale) == ["ibol_5000_x10output"] * 4
     assert all(d == ["eval_every is 800 in the record, 1000 now"] for d in stale.values())
