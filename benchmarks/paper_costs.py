@@ -1,7 +1,7 @@
 """What every `--paper` command costs here: seconds per epoch from a short run, and the projected wall-clock
 of the paper's epoch count.
 
-    python benchmarks/paper_costs.py [--epochs 10] [--only ibol diayn] [--out runs/paper_costs]
+    python benchmarks/paper_costs.py [--epochs 10] [--only ibol diayn] [--out runs/paper_costs] [--beside]
 
 Each command of COMMANDS runs for --epochs epochs (the losses and charts/SPS are logged every 10 epochs),
 with the evaluation cut down to a few trajectories (it is not part of the per-epoch cost). Seconds per epoch
@@ -9,6 +9,11 @@ are the env steps of one epoch over the run's own charts/SPS at its last logged 
 first epoch's start-up included); the projection multiplies them by the paper's epochs. The variants rows
 (--bf16, --workers 1) measure those flags on the same command. Every run has its own directory under --out
 (refused if it exists). Prints a markdown table.
+
+Alone (the default), the commands run one at a time and each has the machine. --beside starts a second copy
+of each command (seed 2, its own directory) at the same moment, as two cells of a grid share two cores,
+and prints the mean of the two copies' seconds per epoch (both are in the row's comment): use it with
+--threads 1, how the grids run their cells.
 """
 
 import argparse
@@ -63,8 +68,9 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--epochs", type=int, default=10, help="epochs of each short run (>= 10: SPS is logged every 10)")
     p.add_argument("--only", nargs="+", default=None, metavar="WORD", help="only the commands whose name has a word")
-    p.add_argument("--threads", type=int, default=2, help="torch threads of each run (they run one at a time)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads of each run")
     p.add_argument("--out", default=os.path.join("runs", "paper_costs"))
+    p.add_argument("--beside", action="store_true", help="run each command beside a copy of itself (seed 2)")
     a = p.parse_args()
     if a.epochs < 10 or a.threads < 1:
         p.error("--epochs must be >= 10 (charts/SPS is logged every 10 epochs) and --threads >= 1")
@@ -75,24 +81,35 @@ def main():
         print(f"paper_costs.py: error: {a.out} exists; a run never overwrites another (pick --out)", file=sys.stderr)
         sys.exit(2)
     os.makedirs(a.out)
-    print(f"| `--paper` command | s / epoch here | env steps / epoch | the paper's epochs | projected, 2 cores |\n"
-          f"|---|---|---|---|---|", flush=True)
+    how = "beside a copy of itself" if a.beside else "alone"
+    print(f"| `--paper` command | s / epoch here, {how} | env steps / epoch | the paper's epochs | "
+          f"projected, 2 cores |\n|---|---|---|---|---|", flush=True)
     for name in names:
         script, flags, paper_epochs = COMMANDS[name]
         run_dir = os.path.join(a.out, name.replace(" ", "_").replace("-", ""))
         cmd = [sys.executable, os.path.join(REPO, script), *flags, "--epochs", str(a.epochs),
-               "--threads", str(a.threads), "--run-dir", run_dir]
+               "--threads", str(a.threads)]
+        copies = [(run_dir, [])] + ([(run_dir + "_beside", ["--seed", "2"])] if a.beside else [])
         t0 = time.time()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            print(f"| `{script} {' '.join(flags)}` | failed: {proc.stderr.strip().splitlines()[-1:]} | | | |")
+        logs = [open(d + ".log", "w") for d, _ in copies]  # files, not pipes: one copy never waits on the other's
+        procs = [subprocess.Popen(cmd + seed + ["--run-dir", d], stdout=log, stderr=subprocess.STDOUT)
+                 for (d, seed), log in zip(copies, logs)]
+        for proc, log in zip(procs, logs):
+            proc.wait()
+            log.close()
+        failed = [d for (d, _), proc in zip(copies, procs) if proc.returncode != 0]
+        if failed:
+            with open(failed[0] + ".log") as f:
+                print(f"| `{script} {' '.join(flags)}` | failed: {f.read().strip().splitlines()[-1:]} | | | |")
             continue
         steps = steps_per_epoch(script, run_dir)
-        sec = steps / last_sps(run_dir)
+        each = [steps / last_sps(d) for d, _ in copies]
+        sec = sum(each) / len(each)
         hours = sec * paper_epochs / 3600
         shown = " ".join(f if not f.startswith("/") else os.path.relpath(f, REPO) for f in flags if f not in FEW)
+        seen = f"copies {' and '.join(f'{e:.2f}' for e in each)} s / epoch, " if a.beside else ""
         print(f"| `{script} {shown}` | {sec:.2f} | {steps:.0f} | {paper_epochs:,} | "
-              f"{hours:.1f} h ({hours / 24:.1f} days) |  <!-- run {time.time() - t0:.0f} s -->", flush=True)
+              f"{hours:.1f} h ({hours / 24:.1f} days) |  <!-- {seen}run {time.time() - t0:.0f} s -->", flush=True)
 
 
 if __name__ == "__main__":

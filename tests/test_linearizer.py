@@ -331,6 +331,17 @@ def test_benchmark_paper_costs_prints_the_projection(tmp_path):
     assert len(row) == 1 and float(row[0].split("|")[2]) > 0 and "5,000" in row[0], out
 
 
+def test_benchmark_paper_costs_beside_runs_two_copies_at_once(tmp_path):
+    out = run("benchmarks/paper_costs.py", "--only", "PointEnv", "--threads", "1", "--out", "pc", "--beside",
+              cwd=tmp_path).stdout
+    (row,) = [line for line in out.splitlines() if line.startswith("| `ibol.py --env PointEnv --paper`")]
+    copies = [float(x) for x in row.split("copies ")[1].split(" s / epoch")[0].split(" and ")]
+    assert "beside a copy of itself" in out and len(copies) == 2 and all(c > 0 for c in copies), out
+    assert abs(float(row.split("|")[2]) - sum(copies) / 2) <= 0.01, row  # the row shows the copies' mean
+    assert (tmp_path / "pc" / "ibol_PointEnv" / "metrics.json").exists()
+    assert (tmp_path / "pc" / "ibol_PointEnv_beside" / "metrics.json").exists()
+
+
 def test_benchmark_paper_epoch_splits_each_methods_epoch_into_parts_that_add_up(tmp_path):
     out = run("benchmarks/paper_epoch.py", "--methods", "ibol", "valor", "--epochs", "1", "--trajectories", "2",
               "--threads", "1", "--workers", "1", cwd=tmp_path).stdout
