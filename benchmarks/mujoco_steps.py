@@ -1,12 +1,14 @@
-"""Environment steps per second on MuJoCo, and SAC gradient steps per second (the linearizer issue).
+"""Environment steps per second on MuJoCo, and SAC gradient steps per second (the linearizer's costs).
 
     python benchmarks/mujoco_steps.py [--env Ant] [--steps 4000]
 
-(a) raw single-process env.step with random actions; (b) linearizer_sac.py's rollout collection (10 envs in
-lockstep, one batched policy forward per step) in this process and (b') with --workers processes stepping
-the envs (linearizer_sac.py --workers N, the same states); (c) pointenv.LinearizedBatch, the env IBOL steps on the
-linearizer (worker processes that each step a batch of envs per message); and SAC updates per second at the
-small (2 x 256) and the paper's (2 x 1024) sizes with minibatch 2048.
+(a) raw single-process env.step with random actions, and (a') the same on env.unwrapped with the time limit
+counted by hand (what gymnasium's wrappers cost); (b)
+linearizer_sac.py's rollout collection (10 envs in lockstep, one batched policy forward per step) in this
+process and (b') with --workers processes stepping the envs (linearizer_sac.py --workers N, the same states);
+(c) pointenv.LinearizedBatch, the env IBOL steps on the linearizer (worker processes that each step a batch of
+envs per message); and SAC updates per second at the small (2 x 256) and the paper's (2 x 1024) sizes with
+minibatch 2048.
 """
 
 import argparse
@@ -53,6 +55,16 @@ def main():
             env.reset()
     raw = a.steps / (time.perf_counter() - t)
     print(f"(a) raw env.step, random actions, 1 process:        {raw:8.0f} steps/s")
+    env.reset(seed=0)  # (a') the same steps past gymnasium's wrappers (TimeLimit, OrderEnforcing, the checker)
+    t, n = time.perf_counter(), 0
+    for _ in range(a.steps):
+        _, _, term, _, _ = env.unwrapped.step(env.action_space.sample())
+        n += 1
+        if term or n == horizon:
+            env.reset()
+            n = 0
+    bare = a.steps / (time.perf_counter() - t)
+    print(f"(a') the same past gymnasium's wrappers:            {bare:8.0f} steps/s  ({bare / raw:.2f}x (a))")
 
     envs = [pointenv.make_mujoco(a.env) for _ in range(10)]
     episodes = max(1, a.steps // (10 * horizon))

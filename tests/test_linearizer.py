@@ -322,7 +322,7 @@ def test_benchmark_mujoco_steps_prints_every_rate(tmp_path):
     out = run("benchmarks/mujoco_steps.py", "--env", "Ant", "--steps", "200", "--sac-seconds", "0.05",
               cwd=tmp_path).stdout
     rates = [float(line.split(":")[-1].split()[0]) for line in out.splitlines() if "steps/s" in line]
-    assert len(rates) == 8 and all(r > 0 for r in rates), out  # (a), (b), (b'), (c), 4 SAC rates
+    assert len(rates) == 9 and all(r > 0 for r in rates), out  # (a), (a'), (b), (b'), (c), 4 SAC rates
 
 
 def test_benchmark_paper_costs_prints_the_projection(tmp_path):

@@ -75,6 +75,35 @@ def test_a_humanoid_that_falls_holds_its_last_state():
         batch.close()
 
 
+def test_the_workers_step_the_envs_as_gymnasium_does_to_the_time_limit():
+    """LinearizedBatch's workers: the observations, rewards, done and terminated of every macro step equal a
+    gymnasium env stepped by hand with the same seeds and random actions, and every env ends at the horizon's
+    last inner step, truncated, not fallen."""
+    from gymnasium.utils import seeding
+
+    batch = pointenv.LinearizedBatch("HalfCheetah", None, seed=5, workers=1, macro_step=10)  # random actions
+    try:
+        batch.reset(2)
+        got = [(batch.step(np.zeros((2, 18), np.float32)), batch.reward.copy(), batch.done.copy(),
+                batch.terminated.copy()) for _ in range(20)]  # 200 inner steps: HalfCheetah's horizon
+    finally:
+        batch.close()
+    seeds = seeding.np_random(5)[0].integers(0, 2**31 - 1, 2)  # the seeds the batch drew
+    for i in range(2):
+        env = pointenv.make_mujoco("HalfCheetah")
+        env.action_space.seed(int(seeds[i]))
+        env.reset(seed=int(seeds[i]))
+        for k in range(20):
+            total = 0.0
+            for _ in range(10):
+                obs, r, term, trunc, _ = env.step(env.action_space.sample())
+                total += r
+            np.testing.assert_array_equal(got[k][0][i], obs.astype(np.float32))
+            assert got[k][1][i] == total and got[k][2][i] == (term or trunc) and got[k][3][i] == term
+        assert trunc and not term and got[-1][2][i] and not got[-2][2][i]
+        env.close()
+
+
 def test_rollout_gives_every_step_of_a_designed_policy_in_chunks():
     """pointenv.rollout (every script's evaluation rollouts): act(s, z) = 0.1 z moves each agent by 0.1 z a
     step, so the path is s_0 + 0.1 t z at every t, in chunks of any size; PointEnv's return is 0."""
