@@ -325,21 +325,19 @@ def test_benchmark_mujoco_steps_prints_every_rate(tmp_path):
     assert len(rates) == 9 and all(r > 0 for r in rates), out  # (a), (a'), (b), (b'), (c), 4 SAC rates
 
 
-def test_benchmark_paper_costs_prints_the_projection(tmp_path):
-    out = run("benchmarks/paper_costs.py", "--only", "PointEnv", "--threads", "1", "--out", "pc", cwd=tmp_path).stdout
-    row = [line for line in out.splitlines() if line.startswith("| `ibol.py --env PointEnv --paper`")]
-    assert len(row) == 1 and float(row[0].split("|")[2]) > 0 and "5,000" in row[0], out
-
-
-def test_benchmark_paper_costs_beside_runs_two_copies_at_once(tmp_path):
+def test_benchmark_paper_costs_prints_the_projection_beside_a_copy(tmp_path):
+    """--beside: two copies of each command at once (its own seed and directory each), the row their mean and
+    the projection to the paper's epochs; alone is the same loop with one copy."""
     out = run("benchmarks/paper_costs.py", "--only", "PointEnv", "--threads", "1", "--out", "pc", "--beside",
               cwd=tmp_path).stdout
     (row,) = [line for line in out.splitlines() if line.startswith("| `ibol.py --env PointEnv --paper`")]
+    sec, hours = float(row.split("|")[2]), float(row.split("|")[5].split(" h")[0])
     copies = [float(x) for x in row.split("copies ")[1].split(" s / epoch")[0].split(" and ")]
     assert "beside a copy of itself" in out and len(copies) == 2 and all(c > 0 for c in copies), out
-    assert abs(float(row.split("|")[2]) - sum(copies) / 2) <= 0.01, row  # the row shows the copies' mean
+    assert abs(sec - sum(copies) / 2) <= 0.01 and "5,000" in row, row  # the copies' mean, the paper's epochs
+    assert abs(hours - sec * 5000 / 3600) <= 0.06, row  # the projection
+    assert json.loads((tmp_path / "pc" / "ibol_PointEnv_beside" / "args.json").read_text())["seed"] == 2
     assert (tmp_path / "pc" / "ibol_PointEnv" / "metrics.json").exists()
-    assert (tmp_path / "pc" / "ibol_PointEnv_beside" / "metrics.json").exists()
 
 
 def test_benchmark_paper_epoch_splits_each_methods_epoch_into_parts_that_add_up(tmp_path):
