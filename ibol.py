@@ -62,7 +62,7 @@ class Args:
 
     # the run
     env: str = "PointEnv"
-    """PointEnv, or Ant, HalfCheetah, Hopper, Humanoid with --linearizer (pointenv.ENV_NAMES)"""
+    """PointEnv, or Ant, HalfCheetah, Hopper, Humanoid, DKitty with --linearizer (pointenv.ENV_NAMES)"""
     linearizer: Optional[str] = None
     """linearizer.pt2 of a linearizer_sac.py run: IBOL's actions are goals held for l steps of it (appendix H)"""
     paper: bool = False
@@ -156,12 +156,12 @@ _AUTHORS = dict(init="authors", marginal_u="pair", encoder_scale_layer="hidden")
 PRESETS = {
     "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random",
                      **_AUTHORS),
-    **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid")},
+    **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid", "DKitty")},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),
     **{name: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4, obs_norm="ema-step", **_AUTHORS)
-       for name in ("Ant", "HalfCheetah")},
+       for name in ("Ant", "HalfCheetah", "DKitty")},
     **{name: dict(epochs=10_000, hidden=512, num_trajectories=32, lr=1e-4, obs_norm="ema-step", **_AUTHORS)
        for name in ("Hopper", "Humanoid")},
 }

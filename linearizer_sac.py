@@ -63,7 +63,7 @@ import runs
 @dataclass
 class Args:
     env: str = "Ant"
-    """MuJoCo env (pointenv.MUJOCO): Ant, HalfCheetah, Hopper, Humanoid"""
+    """MuJoCo env (pointenv.MUJOCO): Ant, HalfCheetah, Hopper, Humanoid, DKitty"""
     exp_name: str = "linearizer"
     """the experiment name in the run directory runs/{env}__{exp_name}__{seed}__{time}"""
     seed: int = 1
@@ -77,7 +77,7 @@ class Args:
     """bfloat16 autocast for the SAC updates (--device cpu or cuda); it pays only on hardware with bf16
     matrix units (benchmarks/sac_bf16.py)"""
     paper: bool = False
-    """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid)"""
+    """the paper's sizes (appendix I.3-I.4): 2 x 1024 networks, 1e5 epochs (3e5 Humanoid, 8e4 DKitty)"""
     epochs: Optional[int] = None
     """training epochs (default: 800 small, 300 on Hopper; the paper's count with --paper)"""
     hidden: Optional[int] = None
@@ -122,7 +122,7 @@ class Args:
     reward_norm: Optional[bool] = None
     """--reward-norm True/False: rewards as (r - mean) / std with an EMA of the batch statistics ([code]
     without a buffer; with a buffer the sampled minibatches are scaled by the same statistics), r / std on
-    the envs whose episodes end (TERMINATES: Humanoid), where a shift would change the best policy. Default:
+    the envs whose episodes end (TERMINATES: Humanoid, DKitty), where a shift would change the best policy. Default:
     on in the small preset; with --paper only without a buffer, as in the code"""
     reward_ema: float = 0.99
     """keep rate of the EMA of the reward mean/std ([code] 0.99)"""
@@ -152,14 +152,15 @@ ENV_PRESETS = {  # appendix I.2-I.4 and [code]
     "HalfCheetah": dict(goal_prior_beta=2.0, replay_buffer=True, trajectories=10, alive_bonus=0.0, paper_epochs=100_000),
     "Hopper": dict(goal_prior_beta=2.0, replay_buffer=True, trajectories=10, alive_bonus=0.0, paper_epochs=100_000),
     "Humanoid": dict(goal_prior_beta=1.0, replay_buffer=True, trajectories=5, alive_bonus=0.03, paper_epochs=300_000),
+    "DKitty": dict(goal_prior_beta=2.0, replay_buffer=True, trajectories=10, alive_bonus=0.0, paper_epochs=80_000),
 }
-POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24}  # qpos part of the observation
-# Envs whose episodes end early (appendix I.2: Humanoid's fall). There --reward-norm only divides by the std:
+POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24, "DKitty": 18}  # qpos part of the observation
+# Envs whose episodes end early (appendix I.2: Humanoid's and D'Kitty's falls). There --reward-norm only divides by the std:
 # subtracting the mean is harmless when every episode runs to the horizon, but with terminations it changes
 # which policy is best (the normalized rewards average 0, so the alive bonus cancels and ending an episode
 # costs nothing). Measured (docs/linearizer.md): with the mean subtracted the small default fell after 48 of 1000 steps
 # on average; with the std only, 69.5 at 400 epochs. Longer, but it still falls.
-TERMINATES = {"Humanoid"}
+TERMINATES = {"Humanoid", "DKitty"}
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
 SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,

@@ -10,8 +10,9 @@ env uses, so a training script can roll out 64 trajectories without 64 Python en
 that both give identical trajectories for the same actions.
 
 The MuJoCo part (appendix I.2): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah, Hopper and
-Humanoid with the observations of the authors' code, and `load_linearizer` reads a linearizer
-checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
+Humanoid with the observations of the authors' code, and `DKitty`, ROBEL's D'Kitty with random dynamics
+(its model files are in assets/dkitty, which a copy of this module needs for DKitty only); `load_linearizer`
+reads a linearizer checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
 its metadata) without importing linearizer_sac.py; `export_skill_policy` and `load_skill_policy` do the
 same for the skill policies (pi_z's mode) that the skill-discovery scripts hand to downstream.py.
 `LinearizedBatch` steps n linearized envs in worker processes (appendix H); a worker that dies raises
@@ -46,6 +47,7 @@ MUJOCO = {
         exclude_current_positions_from_observation=False, include_cinert_in_observation=False,
         include_cvel_in_observation=False, include_qfrc_actuator_in_observation=False,
         include_cfrc_ext_in_observation=False)),
+    "DKitty": dict(id="DKitty-v0", horizon=200, loc_dims=(0, 1), kwargs={}, camera="trackingY"),  # falls end it
 }
 ENV_NAMES = ("PointEnv", *MUJOCO)  # names accepted by the scripts' --env
 
@@ -192,11 +194,142 @@ def rollout(env, act, z: np.ndarray, rng: np.random.Generator | None = None, chu
 # ----------------------------------------------------------------------------------------------------
 # MuJoCo (appendix I.2) and the linearizer checkpoint (appendix H)
 def make_mujoco(name: str, horizon: int | None = None) -> gym.Env:
-    """gymnasium's v5 env with the authors' observations (obs dims 29/18/12/47) and horizon T."""
+    """gymnasium's v5 env, or DKitty, with the authors' observations (obs dims 29/18/12/47/43) and horizon T."""
     if name not in MUJOCO:
         raise ValueError(f"unknown MuJoCo env {name!r}; known: {', '.join(MUJOCO)}")
     spec = MUJOCO[name]
     return gym.make(spec["id"], max_episode_steps=horizon or spec["horizon"], **spec["kwargs"])
+
+
+# D'Kitty with random dynamics (appendix I.2: ROBEL's robot "with the setups provided by Sharma et al.
+# (2020a)"): the env of [code] envs/robel/dkitty_redesign.py (the same file as google-research/dads'
+# envs/dkitty_redesign.py) on its ROBEL base classes, rebuilt on the mujoco bindings. ROBEL's model files are
+# in assets/dkitty (Apache-2.0; the folder's NOTICE names the source, the commit and the changes).
+DKITTY_XML = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets", "dkitty", "dkitty_walk-v0.xml")
+DKITTY_FRAME_SKIP = 40  # 0.0025 s x 40 = 0.1 s an env step
+# each leg joint's target range, onto which the action in [-1, 1] maps linearly (ROBEL base_env.py qpos_range:
+# hip, then knee-like, then foot joint; front right, front left, back left, back right)
+DKITTY_JOINT_RANGE = np.array([(-0.5, 0.279), (0.0, np.pi / 2), (-2.0, 0.0), (-0.279, 0.5), (0.0, np.pi / 2),
+                               (-2.0, 0.0), (-0.279, 0.5), (0.0, np.pi / 2), (-2.0, 0.0), (-0.5, 0.279),
+                               (0.0, np.pi / 2), (-2.0, 0.0)])
+DKITTY_MAX_JOINT_SPEED = np.pi  # rad/s: a target moves at most this far from the joint per second (qvel_range)
+DKITTY_UPRIGHT = 0.95  # the episode ends when the torso's z axis has cosine < 0.95 with the world's
+# the random dynamics, one value per kind drawn uniformly at every reset (dkitty_redesign.py's _reset, with
+# dads' randomize_hfield=0.02): the 12 leg joints' damping and frictionloss, the 12 actuators' kp, every
+# geom's sliding/torsional/rolling friction, the total mass, and every cell of the 120x120 height field
+DKITTY_RANDOM = dict(damping=(0.1, 0.2), frictionloss=(0.001, 0.005), kp=(2.8, 3.2), friction_slide=(0.8, 1.2),
+                     friction_spin=(0.003, 0.007), friction_roll=(5e-5, 1.5e-4), total_mass=(1.6, 2.0),
+                     hfield=(0.0, 0.02))
+
+
+def euler_rxyz_matrix(a: float, b: float, c: float) -> np.ndarray:
+    """R = Rx(a) Ry(b) Rz(c): the torso's three hinge joints Rx, Ry, Rz in a chain (rotating axes)."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    return np.array([[cb * cc, -cb * sc, sb],
+                     [ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb],
+                     [sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb]])
+
+
+def matrix_euler_rxyz(m: np.ndarray) -> np.ndarray:
+    """The rxyz Euler angles of a rotation matrix, b in [-pi/2, pi/2] (transforms3d's mat2euler(m, 'rxyz'),
+    through which ROBEL's tracker reports the torso's angles: the joints' angles, canonicalized)."""
+    cy = np.hypot(m[2, 2], m[1, 2])
+    if cy > 4 * np.finfo(float).eps:
+        return np.array([np.arctan2(-m[1, 2], m[2, 2]), np.arctan2(m[0, 2], cy), np.arctan2(-m[0, 1], m[0, 0])])
+    return np.array([0.0, np.arctan2(m[0, 2], cy), np.arctan2(m[1, 0], m[1, 1])])
+
+
+class DKitty(gym.Env):
+    """D'Kitty walking on uneven ground with random dynamics, without reward (registered `DKitty-v0`).
+
+    Observation (43): the torso's position (3, the slide joints Tx Ty Tz: x-y are the location dims) and
+    rxyz Euler angles (3), the 12 leg joints' positions and velocities, the last action (12) and the upright
+    value (the torso z axis' cosine with the world's). Action (12) in [-1, 1]: joint targets of position
+    actuators, within DKITTY_JOINT_RANGE and at most DKITTY_MAX_JOINT_SPEED x 0.1 s from the joint. Reset
+    redraws DKITTY_RANDOM from the env's seeded generator, then stands the robot 0.3 m up with every joint
+    at 0; the episode terminates when upright < DKITTY_UPRIGHT. One departure from [code]: its reset keeps
+    the previous episode's last action in the first observation; here it is 0 (an episode's observations
+    depend on its seed alone).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, camera_name: str = "trackingY", width: int = 160,
+                 height: int = 160, xml: str = DKITTY_XML):
+        import mujoco
+
+        try:
+            self.model = mujoco.MjModel.from_xml_path(xml)
+        except ValueError as e:  # a missing or corrupt file: mujoco's error, first line
+            raise ValueError(f"cannot load D'Kitty's model {xml}: {str(e).splitlines()[0]}") from None
+        if (self.model.nq, self.model.nu) != (18, 12):
+            raise ValueError(f"{xml} is not D'Kitty's model (nq {self.model.nq}, nu {self.model.nu}; want 18, 12)")
+        self._mj = mujoco
+        self.data = mujoco.MjData(self.model)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (43,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (12,), np.float32)
+        self.render_mode, self._camera, self._size, self._renderer = render_mode, camera_name, (height, width), None
+        self._center = DKITTY_JOINT_RANGE.mean(1)
+        self._half = (DKITTY_JOINT_RANGE[:, 1] - DKITTY_JOINT_RANGE[:, 0]) / 2
+        self._dt = self.model.opt.timestep * DKITTY_FRAME_SKIP
+        self._hfield = self.model.hfield_adr[0], self.model.hfield_nrow[0] * self.model.hfield_ncol[0]
+        self._mass = self.model.body_mass.copy(), self.model.body_inertia.copy()
+        self._last_action = np.zeros(12)
+
+    def _randomize(self):
+        """DKITTY_RANDOM, in dkitty_redesign.py's order; all_same=True there: one value per kind."""
+        m, u = self.model, lambda k, size=None: self.np_random.uniform(*DKITTY_RANDOM[k], size)
+        m.dof_damping[6:] = u("damping")
+        m.dof_frictionloss[6:] = u("frictionloss")
+        kp = u("kp")
+        m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 1] = kp, -kp
+        for i, k in enumerate(("friction_slide", "friction_spin", "friction_roll")):
+            m.geom_friction[:, i] = u(k)
+        m.body_mass[:], m.body_inertia[:] = self._mass  # from the file's, so that a seed alone sets the masses
+        self._mj.mj_setTotalmass(m, u("total_mass"))  # scales every body's mass and inertia
+        adr, n = self._hfield
+        m.hfield_data[adr:adr + n] = u("hfield", n)
+
+    def _obs(self) -> np.ndarray:
+        q, v = self.data.qpos, self.data.qvel
+        rot = euler_rxyz_matrix(*q[3:6])
+        return np.concatenate([q[:3], matrix_euler_rxyz(rot), q[6:], v[6:], self._last_action, [rot[2, 2]]])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._mj.mj_resetData(self.model, self.data)  # qpos = qvel = 0: standing, torso 0.3 m up
+        self._randomize()
+        self._mj.mj_forward(self.model, self.data)
+        self._last_action = np.zeros(12)
+        return self._obs(), {}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        joints = self.data.qpos[6:]
+        target = self._center + a * self._half
+        # ROBEL's _apply_action_bounds: the target at most max speed x step duration away from the joint
+        step = np.clip((target - joints) / self._dt, -DKITTY_MAX_JOINT_SPEED, DKITTY_MAX_JOINT_SPEED)
+        self.data.ctrl[:] = joints + step * self._dt
+        self._mj.mj_step(self.model, self.data, DKITTY_FRAME_SKIP)
+        self._last_action = a
+        obs = self._obs()
+        return obs, 0.0, bool(obs[-1] < DKITTY_UPRIGHT), False, {}
+
+    def render(self):
+        if self._renderer is None:  # the robot's visible body is its collision geoms (group 4)
+            self._renderer = self._mj.Renderer(self.model, *self._size)
+            self._scene_option = self._mj.MjvOption()
+            self._scene_option.geomgroup[4] = 1
+        self._renderer.update_scene(self.data, self._camera, self._scene_option)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+gym.register(id="DKitty-v0", entry_point=DKitty, max_episode_steps=None)
 
 
 def load_linearizer(path: str, env_name: str | None = None):
@@ -336,7 +469,7 @@ def record_video(name: str, checkpoint: str, goal_fns, path: str, steps: int | N
     policy, meta = load_linearizer(checkpoint, name)
     spec = MUJOCO[name]
     envs = [gym.make(spec["id"], max_episode_steps=spec["horizon"], render_mode="rgb_array",
-                     camera_name="track", width=size, height=size, **spec["kwargs"]) for _ in goal_fns]
+                     camera_name=spec.get("camera", "track"), width=size, height=size, **spec["kwargs"]) for _ in goal_fns]
     obs = [e.reset(seed=k)[0].astype(np.float32) for k, e in enumerate(envs)]
     done, frames, goals = [False] * len(envs), [], None
     for t in range(steps or spec["horizon"]):

@@ -62,7 +62,8 @@ def test_reward_normalization_keeps_the_alive_bonus_where_episodes_end():
     scaled = humanoid(r)
     assert scaled.tolist() == pytest.approx((r / math.sqrt(var + 1e-8)).tolist())
     assert scaled.sum().item() > 0  # staying up still pays
-    assert L.TERMINATES == {"Humanoid"} and "terminate_when_unhealthy" not in pointenv.MUJOCO["Humanoid"]["kwargs"]
+    assert L.TERMINATES == {"Humanoid", "DKitty"}  # the envs whose falls end an episode
+    assert "terminate_when_unhealthy" not in pointenv.MUJOCO["Humanoid"]["kwargs"]
     ant.update(torch.tensor([1.0, 3.0]))  # then an EMA: 0.99 old + 0.01 new, of the mean and of the variance
     assert (ant.mean, ant.var) == pytest.approx((0.99 * mean + 0.01 * 2.0, 0.99 * var + 0.01 * 2.0))
 
