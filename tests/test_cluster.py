@@ -166,7 +166,7 @@ def killed_launcher(cluster, local_records, tmp_path):
     proc = cluster.ablation(*grid, cwd=tmp_path)
     wait_for(lambda: max(epochs()) >= 5, 120, "a checkpoint to reach the launcher")
     proc.send_signal(signal.SIGINT)
-    text = proc.communicate(timeout=60)[0]
+    text = proc.communicate(timeout=240)[0]  # an epoch boundary, then the checkpoints: minutes on a loaded machine
     assert proc.returncode == 130, text
     assert "stopped with a checkpoint (exit 130)" in text and "run the same command again to resume" in text, (text, epochs(), [(out / f"{n}.log").read_text()[-600:] for n in NAMES])
     stopped = epochs()  # a cell that had not reached its first checkpoint yet has none
