@@ -247,9 +247,9 @@ class DKitty(gym.Env):
     value (the torso z axis' cosine with the world's). Action (12) in [-1, 1]: joint targets of position
     actuators, within DKITTY_JOINT_RANGE and at most DKITTY_MAX_JOINT_SPEED x 0.1 s from the joint. Reset
     redraws DKITTY_RANDOM from the env's seeded generator, then stands the robot 0.3 m up with every joint
-    at 0; the episode terminates when upright < DKITTY_UPRIGHT. One departure from [code]: its reset keeps
-    the previous episode's last action in the first observation; here it is 0 (an episode's observations
-    depend on its seed alone).
+    at 0; the episode terminates when upright < DKITTY_UPRIGHT. Two departures from [code]: its reset keeps
+    the previous episode's last action in the first observation, here 0 (an episode's observations depend on
+    its seed alone); and a step whose simulation diverged (MuJoCo then resets it) terminates here.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -290,6 +290,11 @@ class DKitty(gym.Env):
         adr, n = self._hfield
         m.hfield_data[adr:adr + n] = u("hfield", n)
 
+    def _diverged(self) -> int:
+        """How often MuJoCo found a bad position, velocity or acceleration (and reset the simulation)."""
+        w = self._mj.mjtWarning
+        return sum(self.data.warning[k].number for k in (w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC))
+
     def _obs(self) -> np.ndarray:
         q, v = self.data.qpos, self.data.qvel
         rot = euler_rxyz_matrix(*q[3:6])
@@ -310,10 +315,15 @@ class DKitty(gym.Env):
         # ROBEL's _apply_action_bounds: the target at most max speed x step duration away from the joint
         step = np.clip((target - joints) / self._dt, -DKITTY_MAX_JOINT_SPEED, DKITTY_MAX_JOINT_SPEED)
         self.data.ctrl[:] = joints + step * self._dt
+        unstable = self._diverged()
         self._mj.mj_step(self.model, self.data, DKITTY_FRAME_SKIP)
+        # MuJoCo resets a diverged simulation to the model's initial state (with a warning): seen only after
+        # falls, with random actions (docs/dkitty.md); the episode ends there, as the reset state is not
+        # where the robot went
+        unstable = self._diverged() > unstable
         self._last_action = a
         obs = self._obs()
-        return obs, 0.0, bool(obs[-1] < DKITTY_UPRIGHT), False, {}
+        return obs, 0.0, bool(obs[-1] < DKITTY_UPRIGHT or unstable), False, {"unstable": unstable}
 
     def render(self):
         if self._renderer is None:  # the robot's visible body is its collision geoms (group 4)

@@ -103,7 +103,7 @@ def test_the_action_maps_onto_joint_targets_at_most_pi_tenths_from_the_joints():
     assert np.all(env._last_action == 1.0)
 
 
-def test_a_tipped_torso_terminates_and_the_standing_pose_runs_to_the_time_limit():
+def test_a_tipped_torso_or_a_diverged_step_terminates_and_the_standing_pose_runs_to_the_time_limit():
     env = pointenv.make_mujoco("DKitty")
     env.reset(seed=1)
     hold = -pointenv.DKITTY_JOINT_RANGE.mean(1) / np.ptp(pointenv.DKITTY_JOINT_RANGE, 1) * 2  # targets 0
@@ -119,6 +119,10 @@ def test_a_tipped_torso_terminates_and_the_standing_pose_runs_to_the_time_limit(
     env.unwrapped.data.qvel[3] = 30.0  # spun about x: it rolls over within a step
     obs, _, term, trunc, _ = env.step(hold.astype(np.float32))
     assert term and not trunc and obs[-1] < pointenv.DKITTY_UPRIGHT
+    env.reset(seed=1)
+    env.unwrapped.data.qvel[8] = 1e12  # diverges: MuJoCo resets the simulation, and the episode ends
+    obs, _, term, _, info = env.step(hold.astype(np.float32))
+    assert term and info["unstable"] and obs[-1] > 0.99  # standing again: the reset state, not the robot's
     env.close()
 
 
