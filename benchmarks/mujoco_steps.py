@@ -8,7 +8,8 @@ linearizer_sac.py's rollout collection (10 envs in lockstep, one batched policy 
 process and (b') with --workers processes stepping the envs (linearizer_sac.py --workers N, the same states);
 (c) pointenv.LinearizedBatch, the env IBOL steps on the linearizer (worker processes that each step a batch of
 envs per message); and SAC updates per second at the small (2 x 256) and the paper's (2 x 1024) sizes with
-minibatch 2048.
+minibatch 2048. The rates count the env steps that ran: where a fall ends an episode (Humanoid, DKitty), the
+dead envs of a lockstep batch step no more.
 """
 
 import argparse
@@ -68,20 +69,22 @@ def main():
 
     envs = [pointenv.make_mujoco(a.env) for _ in range(10)]
     episodes = max(1, a.steps // (10 * horizon))
-    t = time.perf_counter()
+    t, stepped = time.perf_counter(), 0  # the steps that ran: a fall ends an episode (Humanoid, DKitty)
     for ep in range(episodes):
-        L.collect(envs, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)
-    coll = episodes * 10 * horizon / (time.perf_counter() - t)
+        alive = L.collect(envs, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)[2]
+        stepped += alive.sum()
+    coll = float(stepped) / (time.perf_counter() - t)
     print(f"(b) linearizer rollout collection (10 envs, 2 x {small.hidden}): {coll:8.0f} steps/s  "
           f"({coll / raw:.0%} of (a))")
     for e in envs:
         e.close()
     batch = pointenv.LinearizedBatch(a.env, None, seed=0, workers=a.workers, macro_step=1)
     L.collect(batch, actor, torch.zeros(10, goal_dim), range(10), 2)  # warm-up: the workers' start
-    t = time.perf_counter()
+    t, stepped = time.perf_counter(), 0
     for ep in range(episodes):
-        L.collect(batch, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)
-    coll_w = episodes * 10 * horizon / (time.perf_counter() - t)
+        alive = L.collect(batch, actor, torch.zeros(10, goal_dim), range(ep * 10, ep * 10 + 10), horizon)[2]
+        stepped += alive.sum()
+    coll_w = float(stepped) / (time.perf_counter() - t)
     batch.close()
     print(f"(b') the same with {a.workers} worker processes:      {coll_w:8.0f} steps/s  ({coll_w / coll:.2f}x (b))")
 
@@ -92,11 +95,16 @@ def main():
         n = 64
         batch.reset(n)
         batch.step(np.zeros((n, goal_dim), np.float32))  # warm-up
-        t = time.perf_counter()
+        t, stepped, live = time.perf_counter(), 0, n
         macro = max(1, a.steps // (n * batch.macro_step))
         for _ in range(macro):
+            if live == 0:  # every env fell: new episodes (the reset is timed too)
+                batch.reset(n)
+                live = n
             batch.step(np.random.uniform(-1, 1, (n, goal_dim)).astype(np.float32))
-        lin = macro * n * batch.macro_step / (time.perf_counter() - t)
+            stepped += live * batch.macro_step  # at most: an env that falls mid-step steps fewer
+            live = int((~batch.done).sum())
+        lin = stepped / (time.perf_counter() - t)
         batch.close()
     print(f"(c) linearized env for IBOL ({a.workers} workers, {n} envs): {lin:8.0f} steps/s  ({lin / raw:.2f}x (a))")
 
