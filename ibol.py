@@ -156,7 +156,7 @@ _AUTHORS = dict(init="authors", marginal_u="pair", encoder_scale_layer="hidden")
 PRESETS = {
     "PointEnv": dict(epochs=800, num_trajectories=64, lr=3e-4, hidden=32, beta=2.25e-3, lam=0.45, obs_norm="random",
                      **_AUTHORS),
-    **{name: _MUJOCO_SMALL for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid", "DKitty")},
+    **{name: _MUJOCO_SMALL for name in pointenv.MUJOCO},
 }
 PAPER = {
     "PointEnv": dict(epochs=5000),

@@ -11,12 +11,12 @@ that both give identical trajectories for the same actions.
 
 The MuJoCo part (appendix I.2): `make_mujoco` builds gymnasium's v5 Ant, HalfCheetah, Hopper and
 Humanoid with the observations of the authors' code, and `DKitty`, ROBEL's D'Kitty with random dynamics
-(its model files are in assets/dkitty, which a copy of this module needs for DKitty only); `load_linearizer`
-reads a linearizer checkpoint written by linearizer_sac.py (a torch.export program with its normalization inside, plus
-its metadata) without importing linearizer_sac.py; `export_skill_policy` and `load_skill_policy` do the
-same for the skill policies (pi_z's mode) that the skill-discovery scripts hand to downstream.py.
-`LinearizedBatch` steps n linearized envs in worker processes (appendix H); a worker that dies raises
-`WorkerDied` with one line. `rollout` runs a skill policy in either batch (the evaluation's rollouts);
+(its model files are in assets/dkitty, which a copy of this module needs for DKitty only);
+`load_linearizer` reads a linearizer checkpoint written by linearizer_sac.py (a torch.export program with
+its normalization inside, plus its metadata) without importing linearizer_sac.py; `export_skill_policy`
+and `load_skill_policy` do the same for the skill policies (pi_z's mode) that the skill-discovery
+scripts hand to downstream.py. `LinearizedBatch` steps n linearized envs in worker processes (appendix
+H); a worker that dies raises `WorkerDied` with one line. `rollout` runs a skill policy in either batch (the evaluation's rollouts);
 `record_video` renders skills headless (optional).
 
 The module is kept small because it is copied along with any single script (with metrics.py and runs.py).
@@ -479,7 +479,8 @@ def record_video(name: str, checkpoint: str, goal_fns, path: str, steps: int | N
     policy, meta = load_linearizer(checkpoint, name)
     spec = MUJOCO[name]
     envs = [gym.make(spec["id"], max_episode_steps=spec["horizon"], render_mode="rgb_array",
-                     camera_name=spec.get("camera", "track"), width=size, height=size, **spec["kwargs"]) for _ in goal_fns]
+                     camera_name=spec.get("camera", "track"), width=size, height=size, **spec["kwargs"])
+            for _ in goal_fns]
     obs = [e.reset(seed=k)[0].astype(np.float32) for k, e in enumerate(envs)]
     done, frames, goals = [False] * len(envs), [], None
     for t in range(steps or spec["horizon"]):

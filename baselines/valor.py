@@ -133,10 +133,10 @@ class Args:
 _MUJOCO = dict(epochs=300, num_trajectories=16, lr=1e-3, hidden=64, decoder_stride=1, obs_norm="ema")
 PRESETS = {
     "PointEnv": dict(epochs=2000, num_trajectories=64, lr=3e-4, hidden=32, decoder_stride=10, obs_norm="random"),
-    **{name: _MUJOCO for name in ("Ant", "HalfCheetah", "Hopper", "Humanoid", "DKitty")},
+    **{name: _MUJOCO for name in pointenv.MUJOCO},
 }
 PAPER = {"PointEnv": dict(epochs=5000), **{n: dict(epochs=10_000, hidden=512, num_trajectories=64, lr=1e-4)
-                                          for n in ("Ant", "HalfCheetah", "Hopper", "Humanoid", "DKitty")}}
+                                          for n in pointenv.MUJOCO}}
 BETA_EPS = 1e-6
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
