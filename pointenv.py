@@ -17,7 +17,7 @@ its normalization inside, plus its metadata) without importing linearizer_sac.py
 and `load_skill_policy` do the same for the skill policies (pi_z's mode) that the skill-discovery
 scripts hand to downstream.py. `LinearizedBatch` steps n linearized envs in worker processes (appendix
 H); a worker that dies raises `WorkerDied` with one line. `rollout` runs a skill policy in either batch
-(the evaluation's rollouts);`record_video` renders skills headless (optional).
+(the evaluation's rollouts); `record_video` renders skills headless (optional).
 
 The module is kept small because it is copied along with any single script (with metrics.py and runs.py).
 """
