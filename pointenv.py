@@ -240,7 +240,7 @@ def matrix_euler_rxyz(m: np.ndarray) -> np.ndarray:
 
 
 class DKitty(gym.Env):
-    """D'Kitty walking on uneven ground with random dynamics, without reward (registered `DKitty-v0`).
+    """D'Kitty walking on uneven ground with random dynamics (registered `DKitty-v0`).
 
     Observation (43): the torso's position (3, the slide joints Tx Ty Tz: x-y are the location dims) and
     rxyz Euler angles (3), the 12 leg joints' positions and velocities, the last action (12) and the upright
@@ -250,6 +250,8 @@ class DKitty(gym.Env):
     at 0; the episode terminates when upright < DKITTY_UPRIGHT. Two departures from [code]: its reset keeps
     the previous episode's last action in the first observation, here 0 (an episode's observations depend on
     its seed alone); and a step whose simulation diverged (MuJoCo then resets it) terminates here.
+    The reward is the torso's progress along +y in metres (ROBEL's walking direction, the torso's y axis at
+    reset), for appendix G's external returns only; [code] returns none, and no script trains on it.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -315,7 +317,7 @@ class DKitty(gym.Env):
         # ROBEL's _apply_action_bounds: the target at most max speed x step duration away from the joint
         step = np.clip((target - joints) / self._dt, -DKITTY_MAX_JOINT_SPEED, DKITTY_MAX_JOINT_SPEED)
         self.data.ctrl[:] = joints + step * self._dt
-        unstable = self._diverged()
+        unstable, y = self._diverged(), self.data.qpos[1]
         self._mj.mj_step(self.model, self.data, DKITTY_FRAME_SKIP)
         # MuJoCo resets a diverged simulation to the model's initial state (with a warning): seen only after
         # falls, with random actions (docs/dkitty.md); the episode ends there, as the reset state is not
@@ -323,7 +325,8 @@ class DKitty(gym.Env):
         unstable = self._diverged() > unstable
         self._last_action = a
         obs = self._obs()
-        return obs, 0.0, bool(obs[-1] < DKITTY_UPRIGHT or unstable), False, {"unstable": unstable}
+        progress = 0.0 if unstable else float(self.data.qpos[1] - y)  # a reset state went nowhere
+        return obs, progress, bool(obs[-1] < DKITTY_UPRIGHT or unstable), False, {"unstable": unstable}
 
     def render(self):
         if self._renderer is None:  # the robot's visible body is its collision geoms (group 4)

@@ -107,22 +107,27 @@ def test_a_tipped_torso_or_a_diverged_step_terminates_and_the_standing_pose_runs
     env = pointenv.make_mujoco("DKitty")
     env.reset(seed=1)
     hold = -pointenv.DKITTY_JOINT_RANGE.mean(1) / np.ptp(pointenv.DKITTY_JOINT_RANGE, 1) * 2  # targets 0
-    steps = 0
+    steps, ret, y0 = 0, 0.0, env.unwrapped.data.qpos[1]
     while True:
         obs, r, term, trunc, _ = env.step(hold.astype(np.float32))
-        steps += 1
-        assert r == 0.0 and obs[-1] > 0.99
+        steps, ret = steps + 1, ret + r
+        assert obs[-1] > 0.99
         if term or trunc:
             break
     assert steps == 200 and trunc and not term
+    assert ret == pytest.approx(obs[1] - y0, abs=1e-12) and abs(ret) < 0.05  # the reward: +y progress, here none
     env.reset(seed=1)
     env.unwrapped.data.qvel[3] = 30.0  # spun about x: it rolls over within a step
     obs, _, term, trunc, _ = env.step(hold.astype(np.float32))
     assert term and not trunc and obs[-1] < pointenv.DKITTY_UPRIGHT
     env.reset(seed=1)
+    env.unwrapped.data.qvel[1] = 2.0  # slid along +y at 2 m/s: the reward is the step's +y progress
+    obs, r, _, _, _ = env.step(hold.astype(np.float32))
+    assert r == pytest.approx(obs[1]) and 0.02 < r < 0.2
+    env.reset(seed=1)
     env.unwrapped.data.qvel[8] = 1e12  # diverges: MuJoCo resets the simulation, and the episode ends
-    obs, _, term, _, info = env.step(hold.astype(np.float32))
-    assert term and info["unstable"] and obs[-1] > 0.99  # standing again: the reset state, not the robot's
+    obs, r, term, _, info = env.step(hold.astype(np.float32))
+    assert term and info["unstable"] and obs[-1] > 0.99 and r == 0.0  # standing again: the reset state, not the robot's
     env.close()
 
 
