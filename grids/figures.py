@@ -229,10 +229,12 @@ def compose_returns(cells, out: str, path: str):
         ret = smp["external_return"]
         ax.hist([ret[sector == k] for k in range(sectors)], bins=edges, stacked=True, orientation="horizontal",
                 color=[hsv_to_rgb([(k + 0.5) / sectors, 0.9, 0.85]) for k in range(sectors)])
-        ax.set_title(f"{method}\n{name}: {ret.mean():.0f} ± {ret.std():.0f}", fontsize=8)
+        ax.set_title(f"{method}\n{name}: {ret.mean():.3g} ± {ret.std():.3g}", fontsize=8)
         ax.set_xlabel("skills")
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("external return (the env's reward over the episode)")
+    env = next((r.args[r.args.index("--env") + 1] for r in cells if "--env" in r.args), "")
+    axes[0, 0].set_ylabel("external return: the torso's +y progress (m)" if env == "DKitty"
+                          else "external return (the env's reward over the episode)")
     fig.suptitle(f"appendix G, figure 5: external returns of {len(pooled) // len(first)} skills z ~ N(0, I) per "
                  "method, stacked by the angle of z", fontsize=9)
     save(fig, path)
