@@ -21,6 +21,7 @@ def test_check_env_passes_and_the_model_is_dkittys():
     m = env.unwrapped.model
     assert (m.nq, m.nv, m.nu) == (18, 18, 12) and env.observation_space.shape == (43,)
     assert m.opt.timestep == 0.0025 and env.spec.max_episode_steps == 200
+    assert m.nbuffer < 1_000_000  # an evaluation holds 1000 models per worker (an 800 px skybox made it 12 MB each)
     assert mujoco.mj_getTotalmass(mujoco.MjModel.from_xml_path(pointenv.DKITTY_XML)) == pytest.approx(1.834)
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs, np.r_[np.zeros(42), 1.0])  # standing, every joint at 0, upright

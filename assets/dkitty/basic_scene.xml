@@ -13,13 +13,13 @@
  ~ See the License for the specific language governing permissions and
  ~ limitations under the License.
  -->
-<!-- Changed from the original: the XML declaration removed; the floor's marble texture file replaced by a built-in checker (visual only). -->
+<!-- Changed from the original: the XML declaration removed; the floor's marble texture file replaced by a built-in checker, and the skybox drawn at 64 px instead of 800 (visual only: the 800 px skybox alone was 11.5 MB of every model in memory). -->
 
 <mujocoinclude>
   <asset>
-    <texture name="skybox" type="skybox" builtin="gradient" rgb1=".08 .09 .10" rgb2="0 0 0" width="800" height="800" mark="random" markrgb=".8 .8 .8"/>
+    <texture name="skybox" type="skybox" builtin="gradient" rgb1=".08 .09 .10" rgb2="0 0 0" width="64" height="64" mark="random" markrgb=".8 .8 .8"/>
     <!-- <texture name="texplane" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 0.15 0.2" width="512" height="512" markrgb='.1 .1 .1' mark='random' random='.05'/> -->
-    <texture name="texplane" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 0.15 0.2" width="512" height="512"/>
+    <texture name="texplane" type="2d" builtin="checker" rgb1=".2 .3 .4" rgb2=".1 0.15 0.2" width="64" height="64"/>
     <!-- <texture name="texplane" type="2d" height="1" width="1" file="../scenes/textures/floor/floor18.png" mark='edge' markrgb='0 0 0'/> -->
     <!-- <texture name="texplane" type="2d" height="1" width="1" file="../scenes/textures/floor/floor6.png" mark='edge' markrgb='0 0 0'/> -->
     <material name="MatPlane" reflectance="0.05" texture="texplane" texrepeat="4 4" texuniform="true"/>
