@@ -84,7 +84,7 @@ COMPARE_EPOCHS = 500  # 1.6 M env steps (docs/ablation.md: the wall-clock of eve
 CURVE_POINTS = 10  # evaluations per run in the compare grid: the learning curves
 METHODS = {"IBOL": "ibol.py", "DIAYN": "baselines/diayn.py", "VALOR": "baselines/valor.py", "DADS": "baselines/dads.py"}
 SHIPPED_LINEARIZERS = {"Ant": "checkpoints/ant_linearizer.pt2", "HalfCheetah": "checkpoints/halfcheetah_linearizer.pt2",
-                       "Hopper": "checkpoints/hopper_linearizer.pt2"}
+                       "Hopper": "checkpoints/hopper_linearizer.pt2", "DKitty": "checkpoints/dkitty_linearizer.pt2"}
 # The MuJoCo grid's budget is what two cores give in 90 minutes: 300 epochs x 16 trajectories x 200 env steps
 # = 0.96 M env steps per run; an evaluation (2049 rollouts, 0.41 M env steps) costs as much as 130 epochs of
 # VALOR's training, so a run is evaluated every 150 epochs (0.48 M env steps): 2 points at 300 epochs, 8 at

@@ -7,8 +7,10 @@ import pytest
 
 from conftest import REPO, run
 
-SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2", "Hopper": "hopper_linearizer.pt2"}
-HELD = {"Ant": 5, "HalfCheetah": 5, "Hopper": 10}  # macro steps each goal is held in the probe (Hopper starts slower)
+SHIPPED = {"Ant": "ant_linearizer.pt2", "HalfCheetah": "halfcheetah_linearizer.pt2", "Hopper": "hopper_linearizer.pt2",
+           "DKitty": "dkitty_linearizer.pt2"}
+HELD = {"Ant": 5, "HalfCheetah": 5, "Hopper": 10, "DKitty": 10}  # macro steps each goal is held in the probe
+# (Hopper starts slower; D'Kitty first has to stand)
 
 # Run in a folder holding only pointenv.py and the checkpoint: linearizer_sac.py cannot be imported there.
 PROBE = """
@@ -34,13 +36,18 @@ def test_shipped_linearizer_loads_without_its_script_and_moves_along_its_goal(tm
     assert path.stat().st_size < 2_000_000
     shutil.copy(REPO / "pointenv.py", tmp_path / "pointenv.py")
     shutil.copy(path, tmp_path / SHIPPED[env])
+    if env == "DKitty":  # its model files, which a copy of pointenv.py needs for D'Kitty
+        shutil.copytree(REPO / "assets", tmp_path / "assets")
     (tmp_path / "probe.py").write_text(PROBE)
     proc = run("probe.py", env, SHIPPED[env], str(HELD[env]), cwd=tmp_path, check=False)
     assert proc.returncode == 0, proc.stderr
     name, macro_step, goal_dims, *dx = proc.stdout.split()
     assert name == env and macro_step == "10"
     dx = [float(v) for v in dx]
-    assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 (100) steps
+    if env == "DKitty":  # it walks towards +x but not -x (docs/dkitty.md): opposite goals end over 1 m apart
+        assert min(dx[:2]) > 1.5 and max(dx[2:]) < min(dx[:2]) - 1.0, dx
+    else:
+        assert min(dx[:2]) > 0.5 and max(dx[2:]) < -0.5, dx  # x moves with the sign of the goal within 50 (100) steps
 
 
 def test_the_external_return_is_the_sum_of_the_env_rewards_stepped_by_hand():
