@@ -80,14 +80,17 @@ def test_marginal_against_quadrature():
 
 
 def test_per_pair_u_draws_fresh_samples_for_every_pair():
-    """Identical (s, g) pairs: one shared set of u gives identical estimates, fresh u per pair does not."""
-    pi = policy_depending_on_u1()
+    """Identical (s, g) pairs: one shared set of u gives the same estimate for every pair, fresh u per pair
+    does not. "The same" is to float32 round-off, not bit for bit: the broadcast GEMM computes the 12 pairs in
+    different tiles and lanes, which round differently on some CPUs (2.4e-7 apart on an AVX512 one)."""
+    pi = policy_depending_on_u1()  # seeds torch's generator, so the draws below are fixed
     obs, x = torch.zeros(3, 4, 2), torch.full((3, 4, 2), 0.3)
     suff_x = ibol.beta_suff_stats(x)
     shared = ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=5, per_pair=False)
     pair = ibol.log_pi_s_marginal(pi, obs, suff_x, num_u=5, per_pair=True)
-    assert torch.all(shared == shared[0, 0])
-    assert len(torch.unique(pair)) == pair.numel()  # 12 pairs, 12 different sets of u
+    assert (shared - shared[0, 0]).abs().max() < 1e-6
+    gaps = (pair.reshape(-1, 1) - pair.reshape(1, -1)).abs() + torch.eye(pair.numel())
+    assert gaps.min() > 1e-4  # 12 pairs, 12 different sets of u: every two estimates apart beyond round-off
 
 
 def xavier_bound(fan_in, fan_out):
