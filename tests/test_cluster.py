@@ -19,11 +19,13 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install -r requirements-cluster.txt)")
 
 REPO = Path(__file__).resolve().parent.parent
-# two IBOL cells on PointEnv (seeds 1 and 2), a few seconds each and long enough to be caught mid-cell:
-# evaluated once, at the end, and checkpointed every 5 epochs (--checkpoint-every does not change a run's
-# numbers, so records match without it)
-CELLS = ["compare", "--methods", "IBOL", "--seeds", "1", "2", "--epochs", "40", "--threads", "1", "--extra",
-         "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 --eval-every 40 "
+# two IBOL cells on PointEnv (seeds 1 and 2), evaluated once, at the end, and checkpointed every 5 epochs
+# (--checkpoint-every does not change a run's numbers, so records match without it). Long enough to be caught
+# mid-cell: at 40 epochs (12 s a cell, the suite alone on an AVX512 machine) both cells had finished before the
+# launcher's Ctrl-C reached them.
+EPOCHS = 120
+CELLS = ["compare", "--methods", "IBOL", "--seeds", "1", "2", "--epochs", str(EPOCHS), "--threads", "1", "--extra",
+         f"--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 --eval-trajectories 16 --eval-every {EPOCHS} "
          "--checkpoint-every 5"]
 NAMES = ["ibol_s1", "ibol_s2"]
 HEALTH = {"RAY_health_check_period_ms": "500", "RAY_health_check_failure_threshold": "2",
@@ -170,7 +172,7 @@ def killed_launcher(cluster, local_records, tmp_path):
     assert proc.returncode == 130, text
     assert "stopped with a checkpoint (exit 130)" in text and "run the same command again to resume" in text, (text, epochs(), [(out / f"{n}.log").read_text()[-600:] for n in NAMES])
     stopped = epochs()  # a cell that had not reached its first checkpoint yet has none
-    assert all(e < 40 for e in stopped) and max(stopped) > 0
+    assert all(e < EPOCHS for e in stopped) and max(stopped) > 0
     # the cells with a checkpoint were stopped by the signal; one that had not started yet (a loaded machine)
     # has no log
     logs = {n: (out / f"{n}.log").read_text() for n, e in zip(NAMES, stopped) if e}
@@ -182,7 +184,7 @@ def killed_launcher(cluster, local_records, tmp_path):
     assert f"2 to run ({sum(e > 0 for e in stopped)} from their checkpoints)" in text
     from grids.local import is_finished
 
-    done = [n for n in NAMES if is_finished(str(out / n), 40)]  # finished before the kill, if any
+    done = [n for n in NAMES if is_finished(str(out / n), EPOCHS)]  # finished before the kill, if any
     again = cluster.ablation(*grid, cwd=tmp_path)
     text = again.communicate(timeout=300)[0]
     assert again.returncode == 0, text
