@@ -242,21 +242,56 @@ def compose_returns(cells, out: str, path: str):
 
 
 def compose_coverage(cells, out: str, path: str):
+    """Appendix H, figure 6: a box plot of each setting's coverage (cells of the 32 x 32 grid over the x-y
+    plane that its 2000 rollouts occupy) over seeds, each seed a dot, and in grey beside it the coverage of
+    uniformly random actions over the same horizon in the same runs. Random actions are binned over each
+    run's own ranges (the min-max of both sets of rollouts), so their count falls as the linearizer's reach
+    grows: they are a chance level per run, not one number. The table (PATH with .md) lists every seed."""
     groups = list(dict.fromkeys(r.group for r in cells))
-    data = {g: [] for g in groups}
-    random = []
+    found = {g: [] for g in groups}  # (seed, coverage, random, cpu) per finished cell
+    total = 0  # the grid's cell count: 1024 on a 2-d location, 32 on a 1-d one
     for r in cells:
-        m = metrics.load_metrics(os.path.join(out, r.name))
+        d = os.path.join(out, r.name)
+        m = metrics.load_metrics(d)
         if m is not None:
-            data[r.group].append(m["coverage"])
-            random.append(m["coverage_random"])
-    if not any(data.values()):
+            seed = r.args[r.args.index("--seed") + 1]
+            found[r.group].append((seed, m["coverage"], m["coverage_random"], records.cpu_kind(d) or "not recorded"))
+            total = max(total, m.get("cells", 0))
+    if not any(found.values()):
         return None
-    fig, ax = subplots(figsize=(1.4 * len(groups) + 2, 4))
-    ax.boxplot([data[g] for g in groups] + [random], tick_labels=groups + ["random\nactions"])
-    ax.set(ylabel="occupied cells of 32 x 32", title="linearizer state coverage (appendix H, figure 6)")
+    fig, ax = subplots(figsize=(1.5 * len(groups) + 2, 4.2))
+    x = np.arange(len(groups), dtype=float)
+    for values, at, colour in (([[c for _, c, _, _ in found[g]] for g in groups], x - 0.17, "tab:blue"),
+                               ([[q for _, _, q, _ in found[g]] for g in groups], x + 0.17, "0.6")):
+        kept = [i for i, v in enumerate(values) if v]
+        ax.boxplot([values[i] for i in kept], positions=at[kept], widths=0.28, patch_artist=True,
+                   boxprops={"facecolor": colour, "alpha": 0.35}, medianprops={"color": "k"}, showfliers=False)
+        for i in kept:
+            ax.plot(np.full(len(values[i]), at[i]), values[i], "o", ms=3.5, color=colour, mec="k", mew=0.4)
+    ax.set_xticks(x, [g + f"\n({n_seeds(len(found[g]))})" for g in groups], fontsize=8)
+    ax.set_xlim(-0.6, len(groups) - 0.4)
+    ax.set_ylim(0, (total or 1024) * 1.02)
+    ax.set(ylabel=f"occupied cells of {total or 1024}",
+           title="linearizer state coverage (appendix H, figure 6): blue the linearizer, grey random actions")
     ax.grid(alpha=0.3)
     save(fig, path)
+    lines = ["| reward | l | seeds | coverage per seed | mean ± std | random actions per seed | ratio (mean) | CPU |",
+             "|---|---|---|---|---|---|---|---|"]
+    for g in groups:
+        reward, l = g.split("\nl = ")
+        rows = found[g]
+        if not rows:
+            lines.append(f"| {reward} | {l} | 0 | not run | | | | |")
+            continue
+        cov, rnd = np.array([c for _, c, _, _ in rows], float), np.array([q for _, _, q, _ in rows], float)
+        lines.append(f"| {reward} | {l} | {len(rows)} | {', '.join(f's{s}: {c:.0f}' for s, c, _, _ in rows)} | "
+                     f"{cov.mean():.1f} ± {cov.std():.1f} | {', '.join(f'{q:.0f}' for q in rnd)} | "
+                     f"{np.mean(cov / np.maximum(rnd, 1)):.2f} | {', '.join(sorted({c for *_, c in rows}))} |")
+    with open(path.replace(".png", ".md"), "w") as f:
+        f.write("Coverage of each linearizer (2000 rollouts, the policy's mode, of goals whose x-y are drawn from the goal "
+                "prior, the other goal dims 0) and of random actions, cells of 32 x 32 over each run's min-max ranges; mean ± std over "
+                "seeds (population std).\n\n" + "\n".join(lines) + "\n")
+    print("\n".join(lines))
     return path
 
 

@@ -515,3 +515,19 @@ def test_a_downstream_cell_leaves_a_record_without_samples_and_with_relative_pat
     prov = json.loads((rec / "provenance.json").read_text())
     assert prov["inputs"]["skills"]["sha256"] == records.sha256(str(skills))
     assert records.sync([cell], str(tmp_path / "fresh"), str(tmp_path / "records"), threads=1)["matched"] == [cell.name]
+
+
+def test_coverage_composer_boxes_every_setting_with_random_actions_beside_it(tmp_path, capsys):
+    runs = G.coverage_grid((1, 2))
+    for r in runs[:2] + runs[6:7]:  # seed 1's inner l = 1 and l = 10, seed 2's inner l = 1
+        seed = int(r.args[r.args.index("--seed") + 1])
+        fake_run(tmp_path / r.name, epoch=800, seed=seed if r.args[5] == "1" else 10 * seed)
+    (tmp_path / runs[0].name / "provenance.json").write_text(json.dumps({"machine": {"cpu_capability": "AVX2"}}))
+    path = figures.compose("coverage", runs, str(tmp_path))
+    assert path.endswith("coverage_coverage.png") and os.path.getsize(path) > 10_000
+    rows = (tmp_path / "coverage_coverage.md").read_text().splitlines()
+    # fake_run: coverage 100 + seed, random actions 50; seed 1 at l = 1 is the one with a provenance.json
+    assert "| inner | 1 | 2 | s1: 101, s2: 102 | 101.5 ± 0.5 | 50, 50 | 2.03 | AVX2, not recorded |" in rows
+    assert "| inner | 10 | 1 | s1: 110 | 110.0 ± 0.0 | 50 | 2.20 | not recorded |" in rows
+    assert sum("| not run |" in row for row in rows) == 4  # inner l = 100 and the three Euclidean settings
+    assert "| inner | 10 | 1 | s1: 110 |" in capsys.readouterr().out
