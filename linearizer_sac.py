@@ -33,11 +33,10 @@ Why the small default departs: the paper's 4 SAC steps per 2000 env steps need i
 a 29-d goal x-y is 2 of the 29 terms of the reward, too weak a signal for a short run to learn to travel
 (docs/linearizer.md has the runs, and the coverage the small default reaches). --goal-dims all restores
 the paper's goal space.
-Figure 6 variants: --reward euclidean, --macro-step {1, 10, 100}.
+Figure 6 variants: --reward euclidean (on Ant with HIRO's goal ranges, appendix H), --macro-step {1, 10, 100}.
 Optional video: --capture-video writes goals.gif, the figure's 8 goals rendered headless (MUJOCO_GL=egl).
 --device cuda (or mps) runs the networks and the SAC updates on a GPU (rollouts, buffer and checkpoints stay
 on the CPU); --bf16 autocasts their matrix products to bfloat16.
-Left out: D'Kitty (no ROBEL for current MuJoCo).
 """
 
 from __future__ import annotations
@@ -115,6 +114,10 @@ class Args:
     the location dims only (the small default: x-y is 2 of Ant's 29 dims; see the module docstring)"""
     reward: Literal["inner", "euclidean"] = "inner"
     """inner: <g, s_{(i+1)l} - s_{il}> (appendix H); euclidean: HIRO-style distance (figure 6)"""
+    goal_scale: Optional[Literal["hiro", "normalized"]] = None
+    """--reward euclidean: hiro = the goal g in [-1, 1] scaled by HIRO's goal ranges, distances in raw state
+    units (appendix H; the default on Ant, the only env HIRO gives ranges for); normalized = g and the
+    distance in normalized state units, as the inner-product reward (the default elsewhere)"""
     macro_step: int = 10
     """l, the macro step of the reward (appendix H: 10; figure 6 compares 1, 10, 100)"""
     alive_bonus: Optional[float] = None
@@ -161,6 +164,12 @@ POS_DIMS = {"Ant": 15, "HalfCheetah": 9, "Hopper": 6, "Humanoid": 24, "DKitty": 
 # costs nothing). Measured (docs/linearizer.md): with the mean subtracted the small default fell after 48 of 1000 steps
 # on average; with the std only, 69.5 at 400 epochs. Longer, but it still falls.
 TERMINATES = {"Humanoid", "DKitty"}
+# appendix H: the Euclidean reward uses HIRO's goal ranges (Nachum et al., 2018: Ant's high-level action
+# bounds), +-(x, y, z, the torso quaternion, then hip and ankle of each leg) over Ant's 15 qpos dims, raw units
+HIRO_GOAL_RANGE = {"Ant": (10, 10, 0.5, 1, 1, 1, 1, 0.5, 0.3, 0.5, 0.3, 0.5, 0.3, 0.5, 0.3)}
+# what a checkpoint or record saved before these fields existed was trained with: it resumes, and its record
+# (grids/migrate.py) matches, as that run
+OLDER_ARGS = {"goal_scale": "normalized"}
 # Small default for two cores: the appendix's 4 SAC steps per 2000 env steps need its 1e5 epochs, so
 # the small schedule takes 64 steps of minibatch 256 from a replay buffer per epoch instead.
 SMALL = dict(epochs=800, hidden=256, grad_steps=64, batch_size=256, replay_buffer=True, reward_norm=True,
@@ -190,6 +199,10 @@ def resolve_args(args: Args) -> Args:
         args.goal_dims = "positions" if args.reward == "euclidean" else ("all" if args.paper else "loc")
     if args.reward == "euclidean" and args.goal_dims == "all":
         fail("--reward euclidean excludes the velocity dims from the goal (HIRO): --goal-dims positions or loc")
+    if args.goal_scale is None:
+        args.goal_scale = "hiro" if args.reward == "euclidean" and args.env in HIRO_GOAL_RANGE else "normalized"
+    if args.goal_scale == "hiro" and (args.reward != "euclidean" or args.env not in HIRO_GOAL_RANGE):
+        fail(f"--goal-scale hiro is HIRO's goal ranges for --reward euclidean on {', '.join(HIRO_GOAL_RANGE)}")
     if args.reward_norm is None:  # --paper: [code] normalizes only without a replay buffer
         args.reward_norm = not args.replay_buffer
     horizon = pointenv.MUJOCO[args.env]["horizon"]
@@ -293,13 +306,20 @@ def inner_product_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step:
     return r.repeat_interleave(macro_step, 1)
 
 
-def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
+def euclidean_reward(states: torch.Tensor, goal: torch.Tensor, macro_step: int) -> torch.Tensor:
     """HIRO-style (figure 6): at each step of macro step i, -||s_{t+1} - (s_{il} + g)|| / sqrt(G) over the
-    goal dims (positions: the velocity dims are excluded from the goal), in normalized coordinates.
-    states_n (n, T + 1, G) restricted to the goal dims, goal (n, G) -> rewards (n, T)."""
-    n, t1, dim = states_n.shape
-    starts = states_n[:, :-1:macro_step].repeat_interleave(macro_step, 1)  # (n, T, G)
-    return -(states_n[:, 1:] - (starts + goal[:, None])).norm(dim=-1) / math.sqrt(dim)
+    goal dims (positions: the velocity dims are excluded from the goal). states (n, T + 1, G) restricted to
+    the goal dims and goal (n, G) in one unit: raw with HIRO's ranges (`hiro_goal`), else normalized.
+    -> rewards (n, T)."""
+    n, t1, dim = states.shape
+    starts = states[:, :-1:macro_step].repeat_interleave(macro_step, 1)  # (n, T, G)
+    return -(states[:, 1:] - (starts + goal[:, None])).norm(dim=-1) / math.sqrt(dim)
+
+
+def hiro_goal(env: str, goal: torch.Tensor, gd: list) -> torch.Tensor:
+    """goal (n, G) in [-1, 1] over the goal dims gd -> the HIRO goal in raw units: each dim times its range
+    (appendix H), so a goal of 1 in x asks for 10 m where the normalized one asks for one std of x."""
+    return goal * torch.tensor(HIRO_GOAL_RANGE[env], dtype=goal.dtype)[gd]
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -307,12 +327,16 @@ def euclidean_reward(states_n: torch.Tensor, goal: torch.Tensor, macro_step: int
 def transitions(args: Args, states: torch.Tensor, actions: torch.Tensor, alive: torch.Tensor, goals: torch.Tensor,
                 mean: torch.Tensor, std: torch.Tensor, gd: list) -> tuple[dict, torch.Tensor]:
     """An epoch's episodes -> its live transitions {obs, goal, a, r, next, done} (each (M, .), M the live steps)
-    and the rewards per step (n, T) for the logs. The reward (appendix H) is computed on normalized states over
-    the goal dims; [code] the time-limit step is terminal, and so is the step into a termination."""
+    and the rewards per step (n, T) for the logs. The reward (appendix H) is computed over the goal dims, on
+    normalized states (on raw ones for the Euclidean reward with HIRO's ranges); [code] the time-limit step
+    is terminal, and so is the step into a termination."""
     n, horizon = alive.shape
-    states_n = (states - mean) / std
-    reward = inner_product_reward if args.reward == "inner" else euclidean_reward
-    rewards = reward(states_n[..., gd], goals, args.macro_step) + args.alive_bonus  # (n, T)
+    if args.reward == "euclidean" and args.goal_scale == "hiro":  # appendix H: HIRO's ranges, raw units
+        rewards = euclidean_reward(states[..., gd], hiro_goal(args.env, goals, gd), args.macro_step)
+    else:
+        reward = inner_product_reward if args.reward == "inner" else euclidean_reward
+        rewards = reward(((states - mean) / std)[..., gd], goals, args.macro_step)
+    rewards = rewards + args.alive_bonus  # (n, T)
     done = torch.zeros_like(rewards)
     done[:, -1] = 1.0  # [code] the time-limit step is terminal
     done = torch.maximum(done, 1 - torch.cat([alive[:, 1:], torch.zeros(n, 1)], 1))  # a termination
@@ -557,7 +581,8 @@ def main(args: Args):
     ckpt, ckpt_in = None, args.resume
     if ckpt_in:  # the saved args, with --epochs as the only change
         try:
-            ckpt, args = runs.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs, device=args.device)
+            ckpt, args = runs.resume_args(Args, ckpt_in, "linearizer_sac", args.epochs, device=args.device,
+                                          defaults=OLDER_ARGS)
         except ValueError as e:  # missing, truncated, another script's, or unknown args
             fail(str(e))
     args = resolve_args(args)

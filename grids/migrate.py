@@ -6,7 +6,8 @@
 For each record (a folder with metrics.json and command.json) it recomputes what it can:
 - args.json: the run directory and input paths made relative to the record (absolute paths of the machine
   that made it are dropped: a run directory under .../runs/... becomes the repo's runs/...); arguments the
-  script added since, filled from its OLDER_ARGS (ibol.py: what a run from before the flag was trained with);
+  script added since, filled from its OLDER_ARGS (what a run from before the flag was trained with; also in
+  a record that has a provenance.json);
 - provenance.json: the sha256 of each input file, when the file has one version in the repository's history,
   committed before the record was added (the file the run read); the CPU kind and torch of machine.json
   (which it replaces); the date the run finished;
@@ -84,12 +85,11 @@ def migrate(rec: str, change: bool, done: Counter, marked: Counter) -> list[str]
     commit, t_added = added(os.path.join(rel, "metrics.json"))
     script = command["script"]
     write_back = prov is None
+    filled = [k for k in getattr(records._script(script), "OLDER_ARGS", {}) if k not in args]
+    for k in filled:  # an argument added after the run: the value the code of the run had, in effect
+        args[k] = records._script(script).OLDER_ARGS[k]
+        done[f"{k} filled from {script}'s OLDER_ARGS"] += 1
     if write_back:
-        older = getattr(records._script(script), "OLDER_ARGS", {})
-        for k, v in older.items():
-            if k not in args:
-                args[k] = v
-                done[f"{k} filled from {script}'s OLDER_ARGS"] += 1
         run_dir = args.get("run_dir") or ""
         if os.path.isabs(run_dir):
             here = relocate(run_dir)
@@ -134,12 +134,14 @@ def migrate(rec: str, change: bool, done: Counter, marked: Counter) -> list[str]
                 os.remove(os.path.join(rec, "machine.json"))
     else:
         done["already migrated"] += 1
+        if filled and change:
+            records.write_json(os.path.join(rec, "args.json"), args)
     cell = Cell(os.path.basename(rec), script, command["args"], command["epochs"])
     try:
         expected = records.resolved(cell, args.get("threads", 1), command.get("extra", []))
     except ValueError as e:
         return [f"its command no longer resolves: {e}"]
-    if change or not write_back:
+    if change or not (write_back or filled):
         return records.differences(expected, rec)
     with tempfile.TemporaryDirectory() as tmp:  # --check: what the record would say once migrated
         copy = os.path.join(tmp, "record")

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -531,3 +532,20 @@ def test_coverage_composer_boxes_every_setting_with_random_actions_beside_it(tmp
     assert "| inner | 10 | 1 | s1: 110 | 110.0 ± 0.0 | 50 | 2.20 | not recorded |" in rows
     assert sum("| not run |" in row for row in rows) == 4  # inner l = 100 and the three Euclidean settings
     assert "| inner | 10 | 1 | s1: 110 |" in capsys.readouterr().out
+
+
+def test_migrate_fills_an_argument_added_after_the_run_from_older_args(tmp_path, capsys):
+    """A record made before linearizer_sac.py had --goal-scale: migrate writes in the value its code had in
+    effect (OLDER_ARGS: normalized), and the record matches its cell again; --check changes nothing."""
+    from grids import migrate
+
+    rec = tmp_path / "coverage" / "lin_inner_l1_s1"
+    shutil.copytree(os.path.join(G.REPO, "records", "coverage", "lin_inner_l1_s1"), rec)
+    args = json.loads((rec / "args.json").read_text())
+    del args["goal_scale"]
+    (rec / "args.json").write_text(json.dumps(args))
+    _, stale = migrate.main([str(tmp_path), "--check"])
+    assert stale == {} and "goal_scale" not in json.loads((rec / "args.json").read_text())
+    assert "goal_scale filled from linearizer_sac.py's OLDER_ARGS: 1" in capsys.readouterr().out
+    _, stale = migrate.main([str(tmp_path)])
+    assert stale == {} and json.loads((rec / "args.json").read_text())["goal_scale"] == "normalized"

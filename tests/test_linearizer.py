@@ -46,6 +46,32 @@ def test_inner_product_reward_on_a_hand_made_trajectory():
     assert r3[0].tolist() == pytest.approx([-math.sqrt(2), -math.sqrt(2)])
 
 
+def test_the_euclidean_reward_on_ant_uses_hiros_goal_ranges_in_raw_units():
+    """Appendix H: a goal of (1, -1) over x-y asks for (+10 m, -10 m); a raw state that moves 1 m along +x per
+    step earns -||(1, 0) t - (10, -10)|| / sqrt(2) at step t of a macro step of 10, from its start."""
+    import linearizer_sac as L
+
+    args = L.resolve_args(L.Args(env="Ant", reward="euclidean", goal_dims="loc", macro_step=10))
+    assert args.goal_scale == "hiro" and L.resolve_args(L.Args(env="Ant")).goal_scale == "normalized"
+    assert L.resolve_args(L.Args(env="Hopper", reward="euclidean")).goal_scale == "normalized"
+    gd = L.goal_dims(args, 29)
+    assert L.hiro_goal("Ant", torch.tensor([[1.0, -1.0]]), gd).tolist() == [[10.0, -10.0]]
+    full = L.hiro_goal("Ant", torch.ones(1, 15), list(range(15)))[0].tolist()
+    assert full == pytest.approx([10, 10, 0.5, 1, 1, 1, 1] + [0.5, 0.3] * 4)  # hips 0.5, ankles 0.3
+    states = torch.zeros(1, 11, 29)
+    states[0, :, 0] = torch.arange(11.0)  # raw x: +1 m a step
+    std = torch.full((29,), 4.0)  # normalization must not enter the HIRO reward
+    _, rewards = L.transitions(args, states, torch.zeros(1, 10, 8), torch.ones(1, 10), torch.tensor([[1.0, -1.0]]),
+                               torch.zeros(29), std, gd)
+    want = [-math.hypot(t - 10, 10) / math.sqrt(2) for t in range(1, 11)]
+    assert rewards[0].tolist() == pytest.approx(want, rel=1e-6)
+    args.goal_scale = "normalized"  # the same step in normalized units: goal (1, -1) std, states / 4
+    _, rewards = L.transitions(args, states, torch.zeros(1, 10, 8), torch.ones(1, 10), torch.tensor([[1.0, -1.0]]),
+                               torch.zeros(29), std, gd)
+    assert rewards[0].tolist() == pytest.approx([-math.hypot(t / 4 - 1, 1) / math.sqrt(2) for t in range(1, 11)],
+                                                rel=1e-6)
+
+
 def test_reward_normalization_keeps_the_alive_bonus_where_episodes_end():
     """(r - mean) / std on envs that never end; r / std on Humanoid, whose falls end episodes: there a shift
     would cancel the alive bonus (the normalized rewards would average 0, and a fall would cost nothing)."""
@@ -194,6 +220,8 @@ def test_linearized_batch_steps_and_reports_inner_trace(tiny_linearizer):
     (["--env", "Ant", "--macro-step", "7"], "must divide Ant's horizon 200"),
     (["--run-dir", "exists"], "exists"),
     (["--reward", "euclidean", "--goal-dims", "all"], "excludes the velocity dims"),
+    (["--env", "Hopper", "--reward", "euclidean", "--goal-scale", "hiro"], "--goal-scale hiro is HIRO's goal ranges"),
+    (["--env", "Ant", "--goal-scale", "hiro"], "for --reward euclidean on Ant"),
     (["--lr", "nan"], "--lr must be finite"),
     (["--resume", "missing.pt"], "no checkpoint at missing.pt"),
     (["--resume", "exists/corrupt.pt"], "cannot read checkpoint exists/corrupt.pt"),
