@@ -15,7 +15,9 @@ syncing and Tuner.restore would stand beside that rule rather than replace it. T
 - the launcher's Ctrl-C or SIGTERM is passed to the store, and each task passes it to its script, which stops
   at its next epoch boundary with a checkpoint that is sent back; cells not yet started do not start.
 - the launcher killed: Ray ends its tasks (the scripts die with their task: PR_SET_PDEATHSIG), the output
-  directory keeps the last checkpoints, and the same command again finishes only what is missing.
+  directory keeps the last checkpoints, and the same command again finishes only what is missing. A finished
+  cell's provenance.json comes with its last files, before its metrics.json, so a cell that finished just
+  before the kill is recorded with what made it.
 """
 
 from __future__ import annotations
@@ -82,8 +84,8 @@ def write_atomic(path: str, data: bytes):
 class _Store:
     """The launcher's output directory, seen from the cells' tasks (a Ray actor on the launcher's node)."""
 
-    def __init__(self, out: str):
-        self.out, self.signum, self.attempts = out, None, {}
+    def __init__(self, out: str, code: dict):
+        self.out, self.code, self.signum, self.attempts = out, code, None, {}
 
     def claim(self, cell: Cell):
         """(state, attempt, checkpoint epoch, tar of OUT/NAME to resume from or None): grids/local.py's rule."""
@@ -94,11 +96,17 @@ class _Store:
             return state, self.attempts[cell.name], None, None
         return state, self.attempts[cell.name], checkpoint_epoch(d), pack(d)
 
-    def put(self, name: str, attempt: int, files: dict, log: bytes = b"") -> bool:
+    def put(self, name: str, attempt: int, files: dict, log: bytes = b"", made: dict | None = None) -> bool:
         """Write a task's changed files into OUT/NAME (each atomically, metrics.json last: it marks a finished
-        run) and append to OUT/NAME.log; False, and nothing written, for an older attempt's files."""
+        run) and append to OUT/NAME.log; False, and nothing written, for an older attempt's files. `made`
+        (script, machine, inputs) comes with a finished run's last files: its provenance.json is written before
+        its metrics.json, so that a finished run always says what made it, even when the launcher is killed
+        before it sees the task's result."""
         if self.attempts.get(name) != attempt:
             return False
+        if made is not None:
+            prov = records.provenance(made["script"], made["machine"], made["inputs"], self.code)
+            files = {**files, "provenance.json": json.dumps(prov, indent=1).encode()}
         for rel in sorted(files, key=lambda r: r == "metrics.json"):
             write_atomic(os.path.join(self.out, name, rel), files[rel])
         if log:
@@ -190,7 +198,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
                                 preexec_fn=child_setup, start_new_session=True)
     signalled, last_ckpt = None, None
 
-    def send(final: bool):
+    def send(final: bool, made: dict | None = None):
         files = watcher.changed(final)
         for name in ("args.json", "metrics.json"):  # the launcher's paths, not this node's scratch ones
             if name in files:
@@ -199,7 +207,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
                 if name == "args.json":
                     obj["run_dir"] = os.path.join(out, cell.name)
                 files[name] = json.dumps(obj, indent=1).encode()
-        if not ray.get(store.put.remote(cell.name, attempt, files, watcher.new_log())):
+        if not ray.get(store.put.remote(cell.name, attempt, files, watcher.new_log(), made)):
             proc.kill()  # a newer attempt of this cell exists: this one has been given up
             raise RuntimeError(f"{cell.name}: attempt {attempt} was superseded")
 
@@ -218,13 +226,14 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
         if ckpt != last_ckpt:  # a new checkpoint goes back at once
             last_ckpt = ckpt
             send(False)
-    send(True)
     hashes = records.inputs_of(metrics.load_json(os.path.join(run_dir, "args.json")), os.getcwd())
     for v in hashes.values():  # as the launcher names them
         v["path"] = back.get(v["path"], v["path"])
+    made = {"script": cell.script, "machine": records.machine(), "inputs": hashes} if proc.returncode == 0 else None
+    send(True, made)
     shutil.rmtree(run_dir, ignore_errors=True)  # all of it is in the launcher's output folder now
     os.remove(log)
-    return {"rc": proc.returncode, "machine": records.machine(), "inputs": hashes,
+    return {"rc": proc.returncode, "machine": made and made["machine"], "inputs": hashes,
             "seconds": time.time() - started, "node": node, "resumed_from": epoch if cell.resume else None}
 
 
@@ -267,7 +276,7 @@ class RayExecutor:
             print(f"  Ray: {nodes} nodes, {cpus:g} CPUs, {threads} a cell", flush=True)
             here = ray.get_runtime_context().get_node_id()
             store = ray.remote(num_cpus=0)(_Store).options(
-                scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote(out)
+                scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False)).remote(out, records.code_version())
             task = ray.remote(_run_cell).options(num_cpus=threads, max_retries=self.retries, retry_exceptions=False)
             cells = sorted(cells, key=lambda c: -c.cost * c.epochs)
             refs = {}
@@ -294,11 +303,15 @@ class RayExecutor:
                         continue
                     rc = r["rc"]
                     if rc == 0:
-                        inputs = r["inputs"]
-                        if inputs is None:  # finished by an earlier attempt: the files it read, as recorded
-                            inputs = records.inputs_of(metrics.load_json(os.path.join(out, cell.name, "args.json")),
-                                                       REPO)
-                        finished(cell, r["machine"], inputs)
+                        machine, inputs = r["machine"], r["inputs"]
+                        if inputs is None:  # finished by an earlier attempt: what made it, as its files say
+                            d = os.path.join(out, cell.name)
+                            prov = metrics.load_json(os.path.join(d, "provenance.json")) or {}
+                            machine = prov.get("machine") or machine
+                            inputs = prov.get("inputs")
+                            if inputs is None:
+                                inputs = records.inputs_of(metrics.load_json(os.path.join(d, "args.json")), REPO)
+                        finished(cell, machine, inputs)
                     resumed, secs = r.get("resumed_from"), r.get("seconds", 0.0)
                     print(f"  {cell.name}: {status(cell.name, rc, secs)}"
                           f"{f' (resumed from epoch {resumed})' if resumed is not None else ''}", flush=True)

@@ -93,10 +93,15 @@ def code_version() -> dict:
         return {"commit": None, "modified": None}
 
 
+def provenance(script: str, machine_: dict, inputs: dict, code: dict | None = None) -> dict:
+    """What made a finished run: its script, input files, code (this checkout's, unless given) and machine."""
+    return {"script": script, "inputs": inputs, "code": code or code_version(), "machine": machine_,
+            "finished": time.strftime("%Y-%m-%d")}
+
+
 def write_provenance(run_dir: str, cell: Cell, machine_: dict, inputs: dict):
     """provenance.json in a finished run's directory: what made it (the record carries it on)."""
-    write_json(os.path.join(run_dir, "provenance.json"), {"script": cell.script, "inputs": inputs, "code": code_version(),
-                                                          "machine": machine_, "finished": time.strftime("%Y-%m-%d")})
+    write_json(os.path.join(run_dir, "provenance.json"), provenance(cell.script, machine_, inputs))
 
 
 def cpu_kind(run_dir: str):

@@ -549,3 +549,38 @@ def test_migrate_fills_an_argument_added_after_the_run_from_older_args(tmp_path,
     assert "goal_scale filled from linearizer_sac.py's OLDER_ARGS: 1" in capsys.readouterr().out
     _, stale = migrate.main([str(tmp_path)])
     assert stale == {} and json.loads((rec / "args.json").read_text())["goal_scale"] == "normalized"
+
+
+def test_a_ray_cell_sends_its_provenance_with_its_last_files(tmp_path, monkeypatch):
+    """The launcher killed after a Ray cell's last files reached its output folder but before it saw the
+    task's result: the run already holds provenance.json (the task sends it with those files, the store
+    writes it before metrics.json), so the next command's record says what made it. The task runs here
+    against the store, with Ray's calls made directly."""
+    from types import SimpleNamespace
+
+    from grids import cluster
+
+    class Handle:  # an actor's method or a remote function: .remote(...) runs it at once
+        def __init__(self, f):
+            self.remote = f
+
+    store = cluster._Store(str(tmp_path / "out"), records.code_version())
+    handles = SimpleNamespace(**{k: Handle(getattr(store, k)) for k in ("claim", "put", "stop", "stopping")})
+    node = SimpleNamespace(get_node_id=lambda: "f" * 56)
+    monkeypatch.setattr(cluster, "ray", SimpleNamespace(get=lambda x: x, get_runtime_context=lambda: node))
+    monkeypatch.setattr(cluster.tempfile, "tempdir", str(tmp_path / "node"))
+    monkeypatch.chdir(G.REPO)  # a Ray worker's working directory: the shipped repo
+    (cell,) = G.ibol_grid((1,), epochs=2)[:1]
+    extra = ["--num-trajectories", "4", "--num-u-samples", "8", "--num-z-samples", "2", "--eval-trajectories", "16"]
+    r = cluster._run_cell(cell, 1, extra, handles, {}, str(tmp_path / "out"))
+    assert r["rc"] == 0 and r["machine"] == records.machine()
+    run_dir = tmp_path / "out" / cell.name
+    prov = json.loads((run_dir / "provenance.json").read_text())
+    assert {k: prov[k] for k in ("script", "inputs", "machine", "code")} == {
+        "script": "ibol.py", "inputs": {}, "machine": records.machine(), "code": records.code_version()}
+    assert (run_dir / "provenance.json").stat().st_mtime_ns <= (run_dir / "metrics.json").stat().st_mtime_ns
+    # the launcher never called finished(): the next command's sync writes the record from the folder
+    cell.resume = False
+    seen = records.sync([cell], str(tmp_path / "out"), str(tmp_path / "records"), 1, tuple(extra))
+    assert seen["written"] == [cell.name]
+    assert json.loads((tmp_path / "records" / cell.name / "provenance.json").read_text()) == prov
