@@ -288,9 +288,9 @@ def compose_coverage(cells, out: str, path: str):
                      f"{cov.mean():.1f} ± {cov.std():.1f} | {', '.join(f'{q:.0f}' for q in rnd)} | "
                      f"{np.mean(cov / np.maximum(rnd, 1)):.2f} | {', '.join(sorted({c for *_, c in rows}))} |")
     with open(path.replace(".png", ".md"), "w") as f:
-        f.write("Coverage of each linearizer (2000 rollouts, the policy's mode, of goals whose x-y are drawn from the goal "
-                "prior, the other goal dims 0) and of random actions, cells of 32 x 32 over each run's min-max ranges; mean ± std over "
-                "seeds (population std).\n\n" + "\n".join(lines) + "\n")
+        f.write("Coverage of each linearizer (2000 rollouts, the policy's mode, of goals whose x-y are drawn from "
+                "the goal prior, the other goal dims 0) and of random actions, cells of 32 x 32 over each run's "
+                "min-max ranges; mean ± std over seeds (population std).\n\n" + "\n".join(lines) + "\n")
     print("\n".join(lines))
     return path
 

@@ -85,9 +85,10 @@ def migrate(rec: str, change: bool, done: Counter, marked: Counter) -> list[str]
     commit, t_added = added(os.path.join(rel, "metrics.json"))
     script = command["script"]
     write_back = prov is None
-    filled = [k for k in getattr(records._script(script), "OLDER_ARGS", {}) if k not in args]
+    older = getattr(records._script(script), "OLDER_ARGS", {})
+    filled = [k for k in older if k not in args]
     for k in filled:  # an argument added after the run: the value the code of the run had, in effect
-        args[k] = records._script(script).OLDER_ARGS[k]
+        args[k] = older[k]
         done[f"{k} filled from {script}'s OLDER_ARGS"] += 1
     if write_back:
         run_dir = args.get("run_dir") or ""
