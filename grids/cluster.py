@@ -22,7 +22,6 @@ syncing and Tuner.restore would stand beside that rule rather than replace it. T
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import io
 import json
@@ -46,7 +45,7 @@ import metrics
 
 from . import records
 from .cells import REPO, Cell
-from .local import STOP, checkpoint_epoch, claim, status
+from .local import STOP, checkpoint_epoch, claim, die_with_launcher, status
 
 POLL = 0.5  # seconds between a task's looks at its script (checkpoint written? stop asked?)
 # not shipped to the nodes: outputs, history, pages; the cells need the scripts and checkpoints/
@@ -60,10 +59,7 @@ def child_setup():
     signal.pthread_sigmask(signal.SIG_SETMASK, [])
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:  # not Linux: the retry still refuses an older attempt's files
-        pass
+    die_with_launcher()  # not Linux: the retry still refuses an older attempt's files
 
 
 def pack(run_dir: str) -> bytes:

@@ -1,5 +1,5 @@
 """The local executor, and what every executor shares: the state of a cell's run directory (finished,
-resumable, or to start again) and Ctrl-C handling.
+resumable, or to start again), Ctrl-C handling, and cells that die with a killed launcher.
 
 An executor takes the cells still to run and runs each as its script's command, `--run-dir OUT/NAME` for a
 fresh cell and `--resume OUT/NAME/checkpoint.pt` for an interrupted one, calling `finished(cell, machine,
@@ -9,7 +9,9 @@ inputs)` as soon as a cell ends well (the grid's records are written there, befo
 
 from __future__ import annotations
 
+import ctypes
 import fcntl
+import functools
 import os
 import signal
 import subprocess
@@ -86,6 +88,22 @@ class Stop:
 
 STOP = Stop()
 
+try:
+    _PRCTL = ctypes.CDLL("libc.so.6", use_errno=True).prctl  # loaded here: a forked child only calls it
+except (OSError, AttributeError):  # not Linux
+    _PRCTL = None
+
+
+def die_with_launcher(parent: int | None = None):
+    """In a cell's process, before exec: SIGKILL when the thread that started it ends (PR_SET_PDEATHSIG), so
+    that a killed launcher leaves no cell running on beside the next command's resumed one; the cell's last
+    checkpoint stays (the scripts write them atomically). `parent` (the launcher's pid): a launcher that died
+    before this call ends the cell too."""
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGKILL)
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
+
 
 def status(name: str, rc, seconds: float) -> str:
     """How a cell ended, for the launcher's line."""
@@ -107,7 +125,8 @@ def run_one_local(cell: Cell, out: str, threads: int, extra) -> tuple[str, int, 
     with open(os.path.join(out, f"{cell.name}.log"), "a" if cell.resume else "w") as log:
         with STOP.lock:
             proc = subprocess.Popen([sys.executable, os.path.join(REPO, cmd[0]), *cmd[1:]], stdout=log, stderr=log,
-                                    cwd=REPO, start_new_session=True)
+                                    cwd=REPO, start_new_session=True,
+                                    preexec_fn=functools.partial(die_with_launcher, os.getpid()))
             STOP.procs.add(proc)
             if STOP.signum is not None:  # the signal came while this run was starting
                 proc.send_signal(STOP.signum)

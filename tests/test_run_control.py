@@ -3,6 +3,7 @@ training script, and the grid runner's resume and lock. Every check runs the rea
 user would, with real signals and a really killed worker."""
 
 import filecmp
+import json
 import math
 import os
 import shlex
@@ -312,3 +313,27 @@ def test_replay_buffer_wraps_around_samples_what_is_filled_and_restores():
     half.add({"obs": torch.tensor([[7.0], [8.0]])})
     torch.manual_seed(0)
     assert set(half.sample(32)["obs"].view(-1).tolist()) == {7.0, 8.0}  # never the empty rows
+
+
+def test_a_killed_grid_runner_takes_its_cells_with_it_and_the_same_command_resumes(tmp_path):
+    """SIGKILL to ablation.py (no handler runs): its cell dies within seconds rather than running on beside
+    the next command's resumed one, keeps its last checkpoint, and the same command resumes it to a record
+    that says what made it."""
+    grid = ["compare", "--methods", "IBOL", "--seeds", "1", "--epochs", "150", "--workers", "1", "--out", "g",
+            "--records", "records", "--extra", "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 "
+                                              "--eval-trajectories 16 --checkpoint-every 5 --eval-every 150"]
+    first = start("ablation.py", *grid, cwd=tmp_path)
+    wait_for(tmp_path / "g" / "ibol_s1" / "checkpoint.pt", first, poll=0.002)
+    (cell,) = subprocess.run(["pgrep", "-P", str(first.pid)], capture_output=True, text=True).stdout.split()
+    first.kill()
+    first.communicate(timeout=60)
+    t0 = time.time()
+    while os.path.exists(f"/proc/{cell}") and "zombie" not in open(f"/proc/{cell}/status").read().lower():
+        assert time.time() - t0 < 10, "the cell outlived its launcher"
+        time.sleep(0.05)
+    stopped_at = torch.load(tmp_path / "g" / "ibol_s1" / "checkpoint.pt", weights_only=True)["epoch"]
+    assert 0 < stopped_at < 150
+    again = run("ablation.py", *grid, cwd=tmp_path)
+    assert "1 to run (1 from their checkpoints)" in again.stdout and "ibol_s1: done" in again.stdout
+    prov = json.loads((tmp_path / "records" / "ibol_s1" / "provenance.json").read_text())
+    assert prov["script"] == "ibol.py" and prov["machine"]["cpu_capability"]
