@@ -319,9 +319,9 @@ def test_a_killed_grid_runner_takes_its_cells_with_it_and_the_same_command_resum
     """SIGKILL to ablation.py (no handler runs): its cell dies within seconds rather than running on beside
     the next command's resumed one, keeps its last checkpoint, and the same command resumes it to a record
     that says what made it."""
-    grid = ["compare", "--methods", "IBOL", "--seeds", "1", "--epochs", "150", "--workers", "1", "--out", "g",
+    grid = ["compare", "--methods", "IBOL", "--seeds", "1", "--epochs", "40", "--workers", "1", "--out", "g",
             "--records", "records", "--extra", "--num-trajectories 4 --num-u-samples 8 --num-z-samples 2 "
-                                              "--eval-trajectories 16 --checkpoint-every 5 --eval-every 150"]
+                                              "--eval-trajectories 16 --checkpoint-every 5 --eval-every 40"]
     first = start("ablation.py", *grid, cwd=tmp_path)
     wait_for(tmp_path / "g" / "ibol_s1" / "checkpoint.pt", first, poll=0.002)
     (cell,) = subprocess.run(["pgrep", "-P", str(first.pid)], capture_output=True, text=True).stdout.split()
@@ -332,7 +332,7 @@ def test_a_killed_grid_runner_takes_its_cells_with_it_and_the_same_command_resum
         assert time.time() - t0 < 10, "the cell outlived its launcher"
         time.sleep(0.05)
     stopped_at = torch.load(tmp_path / "g" / "ibol_s1" / "checkpoint.pt", weights_only=True)["epoch"]
-    assert 0 < stopped_at < 150
+    assert 0 < stopped_at < 40
     again = run("ablation.py", *grid, cwd=tmp_path)
     assert "1 to run (1 from their checkpoints)" in again.stdout and "ibol_s1: done" in again.stdout
     prov = json.loads((tmp_path / "records" / "ibol_s1" / "provenance.json").read_text())
