@@ -103,8 +103,8 @@ def grid_cells(a):
     if a.beside is not None and (a.grid != "compare-paper" or not os.path.isdir(a.beside)):
         fail(f"--beside {a.beside}: " + ("no such folder" if a.grid == "compare-paper" else
                                           "is for the compare-paper grid"))
-    if a.methods == ["IBOL"] and a.grid == "xyo":
-        fail("the xyo grid has only the baselines: DIAYN, VALOR, DADS")
+    if a.methods == ["IBOL"] and a.grid in ("xyo", "baselines"):
+        fail(f"the {a.grid} grid has only the baselines: DIAYN, VALOR, DADS")
     cells = G.cells_of(a.grid, a.seeds, a.epochs, env=env, methods=a.methods,
                        skills_from=os.path.abspath(a.skills_from))
     if a.tasks:  # downstream: only these tasks' cells (the composed figure then has their panels only)

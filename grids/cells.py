@@ -62,11 +62,12 @@ def ibol_grid(seeds, epochs=None):
 BASELINE_EPOCHS = {"diayn": 500, "dads": 500, "valor": 2000}  # the scripts' PointEnv defaults
 
 
-def baselines_grid(seeds, epochs=None):
-    """Figure 9: rows DIAYN, DADS, VALOR; columns alpha in {1e1, 1e-1, 1e-3} (fixed) and automatic."""
+def baselines_grid(seeds, epochs=None, methods=None):
+    """Figure 9: rows DIAYN, DADS, VALOR (or those of `methods`); columns alpha in {1e1, 1e-1, 1e-3} (fixed)
+    and automatic."""
     cells = []
     for seed in seeds:
-        for algo in ("diayn", "dads", "valor"):
+        for algo in [a for a in ("diayn", "dads", "valor") if not methods or a.upper() in methods]:
             n = epochs or BASELINE_EPOCHS[algo]
             for alpha in (10.0, 0.1, 0.001):
                 fixed = ["--no-autotune"] if algo != "valor" else []  # DIAYN and DADS tune alpha by default
@@ -247,7 +248,7 @@ class Grid:
 MUJOCO_ENVS = tuple(SHIPPED_LINEARIZERS)
 GRIDS = {
     "ibol": Grid(ibol_grid, (1,), "800", "traces", title="IBOL on PointEnv (appendix J, figure 8)"),
-    "baselines": Grid(baselines_grid, (1,), "the scripts' defaults", "traces",
+    "baselines": Grid(baselines_grid, (1,), "the scripts' defaults", "traces", methods=True,
                       title="baselines on PointEnv (appendix J, figure 9)"),
     "compare": Grid(compare_grid, (1, 2, 3), f"{COMPARE_EPOCHS} ({MUJOCO_COMPARE_EPOCHS} on MuJoCo)", "compare",
                     envs=("PointEnv", *MUJOCO_ENVS), methods=True),
@@ -270,4 +271,4 @@ def cells_of(name: str, seeds=None, epochs=None, env=None, methods=None, skills_
         return grid.make(seeds, epochs, env=env or grid.envs[0], **({"methods": methods} if grid.methods else {}))
     if grid.tasks:
         return grid.make(seeds, epochs, skills_from=skills_from or os.path.join("runs", "ablation"))
-    return grid.make(seeds, epochs)
+    return grid.make(seeds, epochs, **({"methods": methods} if grid.methods else {}))

@@ -35,6 +35,10 @@ def test_baselines_grid_is_figure_9():
     assert runs["valor_alpha0.001_s2"].args == ["--env", "PointEnv", "--alpha", "0.001", "--seed", "2"]
     assert "--autotune" in runs["diayn_alpha-auto_s2"].args and "valor_alpha-auto_s2" not in runs
     assert runs["valor_alpha0.1_s2"].epochs == 2000 and runs["dads_alpha0.1_s2"].epochs == 500
+    # --methods: one row's cells, the same cells as in the whole grid (so their records match it)
+    valor = G.cells_of("baselines", (2,), methods=["VALOR"])
+    assert [c.name for c in valor] == ["valor_alpha10_s2", "valor_alpha0.1_s2", "valor_alpha0.001_s2"]
+    assert [c.args for c in valor] == [runs[c.name].args for c in valor]
 
 
 def test_compare_and_coverage_grids():
@@ -249,6 +253,8 @@ def test_returns_composer_stacks_each_methods_returns_by_the_angle_of_z(tmp_path
     (["ibol", "--env", "Ant"], "--env is for the compare, compare-paper, xyo, init, marginal-u grids"),
     (["downstream", "--tasks", "AntGoal", "HumanoidGoal"], "unknown task HumanoidGoal"),
     (["compare", "--tasks", "AntGoal"], "--tasks is for the downstream grid"),
+    (["baselines", "--methods", "IBOL"], "the baselines grid has only the baselines: DIAYN, VALOR, DADS"),
+    (["ibol", "--methods", "DIAYN"], "--methods is for the baselines, compare, compare-paper, xyo grids"),
 ])
 def test_bad_compare_input_is_one_line(tmp_path, args, message):
     proc = run("ablation.py", *args, "--out", "o", cwd=tmp_path, check=False)
