@@ -59,7 +59,7 @@ def child_setup():
     signal.pthread_sigmask(signal.SIG_SETMASK, [])
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_DFL)
-    die_with_launcher()  # not Linux: the retry still refuses an older attempt's files
+    die_with_launcher()  # with the task's worker; off Linux the retry still refuses an older attempt's files
 
 
 def pack(run_dir: str) -> bytes:
