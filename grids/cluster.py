@@ -120,10 +120,26 @@ class _Store:
 class Watcher:
     """A task's view of its script's run directory: the files changed since the last upload."""
 
-    def __init__(self, run_dir: str, log: str):
-        self.run_dir, self.log, self.seen, self.log_at = run_dir, log, {}, 0
+    def __init__(self, run_dir: str, log: str, epochs: int):
+        self.run_dir, self.log, self.epochs, self.seen, self.log_at = run_dir, log, epochs, {}, 0
 
     def changed(self, final: bool) -> dict:
+        """The changed files; before the final upload without the last epoch's metrics.json, which marks the
+        run finished in the launcher's folder: it goes with the final upload, after the run's provenance
+        (a checkpoint written after it would otherwise carry it ahead, and a launcher killed then would find
+        a finished run that does not say what made it)."""
+        files = self._changed(final)
+        if not final and "metrics.json" in files:
+            try:
+                last = json.loads(files["metrics.json"]).get("epoch") == self.epochs
+            except ValueError:
+                last = True  # being written: the next look reads it whole
+            if last:
+                del files["metrics.json"]
+                self.seen.pop("metrics.json", None)
+        return files
+
+    def _changed(self, final: bool) -> dict:
         files = {}
         for root, _, names in os.walk(self.run_dir):
             for n in names:
@@ -187,7 +203,7 @@ def _run_cell(cell: Cell, threads: int, extra: list, store, inputs: dict, out: s
     how = f"resuming from epoch {epoch}" if cell.resume else "from epoch 0"
     with open(log, "w") as f:
         f.write(f"ablation.py: {cell.name}, attempt {attempt}, on node {node}, {how}\n")
-    watcher = Watcher(run_dir, log)
+    watcher = Watcher(run_dir, log, cell.epochs)
     cmd = cell.command(run_dir, threads, extra)
     with open(log, "a") as f:
         proc = subprocess.Popen([sys.executable, cmd[0], *cmd[1:]], stdout=f, stderr=f, cwd=os.getcwd(),

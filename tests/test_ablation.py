@@ -572,6 +572,13 @@ def test_a_ray_cell_sends_its_provenance_with_its_last_files(tmp_path, monkeypat
 
     store = cluster._Store(str(tmp_path / "out"), records.code_version())
     handles = SimpleNamespace(**{k: Handle(getattr(store, k)) for k in ("claim", "put", "stop", "stopping")})
+    uploads = []  # (the epoch of each upload's metrics.json or None, whether provenance came with it)
+
+    def put(name, attempt, files, log=b"", made=None):
+        uploads.append((json.loads(files["metrics.json"])["epoch"] if "metrics.json" in files else None, made))
+        return store.put(name, attempt, files, log, made)
+    handles.put = Handle(put)
+    monkeypatch.setattr(cluster, "POLL", 0.001)  # many looks: checkpoints go up as they are written
     node = SimpleNamespace(get_node_id=lambda: "f" * 56)
     monkeypatch.setattr(cluster, "ray", SimpleNamespace(get=lambda x: x, get_runtime_context=lambda: node))
     monkeypatch.setattr(cluster.tempfile, "tempdir", str(tmp_path / "node"))
@@ -585,8 +592,29 @@ def test_a_ray_cell_sends_its_provenance_with_its_last_files(tmp_path, monkeypat
     assert {k: prov[k] for k in ("script", "inputs", "machine", "code")} == {
         "script": "ibol.py", "inputs": {}, "machine": records.machine(), "code": records.code_version()}
     assert (run_dir / "provenance.json").stat().st_mtime_ns <= (run_dir / "metrics.json").stat().st_mtime_ns
+    assert [made is not None for epoch, made in uploads if epoch == cell.epochs] == [True]  # only the last upload
     # the launcher never called finished(): the next command's sync writes the record from the folder
     cell.resume = False
     seen = records.sync([cell], str(tmp_path / "out"), str(tmp_path / "records"), 1, tuple(extra))
     assert seen["written"] == [cell.name]
     assert json.loads((tmp_path / "records" / cell.name / "provenance.json").read_text()) == prov
+
+
+def test_the_last_epochs_metrics_go_up_only_with_the_final_upload(tmp_path):
+    """A Ray task uploads its run's changed files at each new checkpoint; the last epoch's metrics.json (it
+    marks the run finished) waits for the final upload, which carries the provenance, even when a checkpoint
+    written after it is uploaded first."""
+    from grids import cluster
+
+    (tmp_path / "metrics.json").write_text(json.dumps({"epoch": 3}))
+    (tmp_path / "checkpoint.pt").write_bytes(b"3")
+    w = cluster.Watcher(str(tmp_path), str(tmp_path / "log"), epochs=4)
+    assert sorted(w.changed(False)) == ["checkpoint.pt", "metrics.json"]  # an earlier epoch's: at once
+    (tmp_path / "metrics.json").write_text(json.dumps({"epoch": 4}))
+    (tmp_path / "checkpoint.pt").write_bytes(b"44")
+    assert sorted(w.changed(False)) == ["checkpoint.pt"]
+    assert sorted(w.changed(False)) == []
+    (tmp_path / "metrics.json").write_text("{\"epo")  # being written
+    assert sorted(w.changed(False)) == []
+    (tmp_path / "metrics.json").write_text(json.dumps({"epoch": 4}))
+    assert sorted(w.changed(True)) == ["metrics.json"]
