@@ -126,8 +126,9 @@ class Watcher:
     def changed(self, final: bool) -> dict:
         """The changed files; before the final upload without the last epoch's metrics.json, which marks the
         run finished in the launcher's folder: it goes with the final upload, after the run's provenance
-        (a checkpoint written after it would otherwise carry it ahead, and a launcher killed then would find
-        a finished run that does not say what made it)."""
+        (the upload of the last checkpoint, made at the next look, would otherwise carry it ahead when it is
+        written in between, and a launcher killed then would find a finished run that does not say what made
+        it)."""
         files = self._changed(final)
         if not final and "metrics.json" in files:
             try:
